@@ -1,0 +1,72 @@
+"""Pure-JAX reinforcement-learning environments with gymnasium's ids and dynamics.
+
+    >>> import envs, jax
+    >>> env, params = envs.make("CartPole-v1")
+    >>> obs, state = env.reset(jax.random.key(0), params)
+    >>> obs, state, reward, terminated, truncated, info = env.step(jax.random.key(1), state, 1, params)
+
+(An unrelated PyPI package, an environment-variable helper, also installs under the name `envs`;
+do not install both in one environment.)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+
+from envs.core import Box, Discrete, Env, EnvParams, EnvState, Space
+
+_REGISTRY: dict[str, Callable[[], Env]] = {}
+
+
+def register(env_id: str, factory: Callable[[], Env]) -> None:
+    """Register an environment factory under `env_id`."""
+    _REGISTRY[env_id] = factory
+
+
+def list_envs() -> list[str]:
+    """The registered environment ids, sorted."""
+    return sorted(_REGISTRY)
+
+
+def make(env_id: str, **param_overrides) -> tuple[Env, EnvParams]:
+    """Build a registered environment and its params, with some params overridden.
+
+    Raises a one-line ValueError naming the valid choices for an unknown id or param name.
+    """
+    if env_id not in _REGISTRY:
+        raise ValueError(f"unknown env {env_id!r}; choose one of: {', '.join(list_envs())}")
+    env = _REGISTRY[env_id]()
+    params = env.default_params
+    valid = [f.name for f in dataclasses.fields(params)]
+    unknown = [k for k in param_overrides if k not in valid]
+    if unknown:
+        raise ValueError(
+            f"unknown param {unknown[0]!r} for {env_id}; valid params: {', '.join(valid)}"
+        )
+    return env, params.replace(**param_overrides)
+
+
+def _register_builtin() -> None:
+    from envs import classic
+
+    register("CartPole-v1", classic.CartPole)
+    register("Acrobot-v1", classic.Acrobot)
+    register("MountainCar-v0", classic.MountainCar)
+    register("MountainCarContinuous-v0", classic.MountainCarContinuous)
+    register("Pendulum-v1", classic.Pendulum)
+
+
+_register_builtin()
+
+__all__ = [
+    "Box",
+    "Discrete",
+    "Env",
+    "EnvParams",
+    "EnvState",
+    "Space",
+    "list_envs",
+    "make",
+    "register",
+]

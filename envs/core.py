@@ -1,0 +1,188 @@
+"""The environment contract: spaces, parameters, and auto-resetting `step`.
+
+Every environment is a stateless object whose methods are pure functions of explicit keys,
+states and params (gymnax's shape), with termination and truncation kept apart::
+
+    obs, state = env.reset(key, params)
+    obs, state, reward, terminated, truncated, info = env.step(key, state, action, params)
+
+`step` auto-resets: when the episode ends (terminated or truncated) the returned `obs` and
+`state` already belong to the next episode, and `info["final_obs"]` holds the last observation
+of the finished one, so that value targets can bootstrap on truncation but not on termination.
+The time limit lives here, in the base class: every env state carries `time`, and
+`truncated = time >= params.max_steps_in_episode`, exactly like gymnasium's `TimeLimit`
+(which also reports truncated=True when the limit coincides with termination).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+Array = jax.Array
+PRNGKey = jax.Array
+
+
+# --------------------------------------------------------------------------------------------
+# Spaces
+# --------------------------------------------------------------------------------------------
+class Space:
+    """Base class of the action and observation spaces."""
+
+    shape: tuple[int, ...]
+    dtype: Any
+
+    def sample(self, key: PRNGKey) -> Array:
+        raise NotImplementedError
+
+    def contains(self, x: Array) -> Array:
+        raise NotImplementedError
+
+
+class Discrete(Space):
+    """Integers 0 .. n-1."""
+
+    def __init__(self, n: int):
+        self.n = int(n)
+        self.shape = ()
+        self.dtype = jnp.int32
+
+    def sample(self, key: PRNGKey) -> Array:
+        return jax.random.randint(key, (), 0, self.n, dtype=self.dtype)
+
+    def contains(self, x: Array) -> Array:
+        x = jnp.asarray(x)
+        return jnp.logical_and(x >= 0, x < self.n) & (jnp.floor(x) == x)
+
+    def __repr__(self) -> str:
+        return f"Discrete({self.n})"
+
+
+class Box(Space):
+    """A box in R^shape with (possibly infinite) bounds."""
+
+    def __init__(self, low, high, shape: tuple[int, ...] | None = None, dtype=jnp.float32):
+        low = jnp.asarray(low, dtype=dtype)
+        high = jnp.asarray(high, dtype=dtype)
+        if shape is None:
+            shape = jnp.broadcast_shapes(low.shape, high.shape)
+        self.shape = tuple(shape)
+        self.low = jnp.broadcast_to(low, self.shape)
+        self.high = jnp.broadcast_to(high, self.shape)
+        self.dtype = dtype
+
+    def sample(self, key: PRNGKey) -> Array:
+        # Unbounded dimensions are sampled from a unit normal, as gymnasium does.
+        low = jnp.where(jnp.isfinite(self.low), self.low, -1.0)
+        high = jnp.where(jnp.isfinite(self.high), self.high, 1.0)
+        k1, k2 = jax.random.split(key)
+        uniform = jax.random.uniform(k1, self.shape, self.dtype, low, high)
+        normal = jax.random.normal(k2, self.shape, self.dtype)
+        bounded = jnp.isfinite(self.low) & jnp.isfinite(self.high)
+        return jnp.where(bounded, uniform, normal)
+
+    def contains(self, x: Array) -> Array:
+        x = jnp.asarray(x)
+        return jnp.all((x >= self.low) & (x <= self.high))
+
+    def __repr__(self) -> str:
+        return f"Box(shape={self.shape}, low={self.low.tolist()}, high={self.high.tolist()})"
+
+
+# --------------------------------------------------------------------------------------------
+# Params and state
+# --------------------------------------------------------------------------------------------
+@struct.dataclass
+class EnvParams:
+    """Base of every env's params. Subclasses add physics constants and variant switches."""
+
+    max_steps_in_episode: int = 1000
+
+
+@struct.dataclass
+class EnvState:
+    """Base of every env's state: the step counter of the current episode."""
+
+    time: Array
+
+
+# --------------------------------------------------------------------------------------------
+# Env
+# --------------------------------------------------------------------------------------------
+class Env:
+    """Base class: subclasses implement `reset_env`, `step_env`, `get_obs` and the spaces."""
+
+    id: str = "Env"
+
+    @property
+    def default_params(self) -> EnvParams:
+        raise NotImplementedError
+
+    # -- subclass interface ------------------------------------------------------------------
+    def reset_env(self, key: PRNGKey, params: EnvParams) -> tuple[Array, EnvState]:
+        raise NotImplementedError
+
+    def step_env(
+        self, key: PRNGKey, state: EnvState, action: Array, params: EnvParams
+    ) -> tuple[Array, EnvState, Array, Array, dict]:
+        """One transition without auto-reset and without the time limit.
+
+        Returns (obs, state, reward, terminated, info); `state.time` must be incremented.
+        """
+        raise NotImplementedError
+
+    def observation_space(self, params: EnvParams) -> Space:
+        raise NotImplementedError
+
+    def action_space(self, params: EnvParams) -> Space:
+        raise NotImplementedError
+
+    # -- public contract ---------------------------------------------------------------------
+    def reset(self, key: PRNGKey, params: EnvParams | None = None) -> tuple[Array, EnvState]:
+        """Start an episode. Returns (obs, state)."""
+        params = self.default_params if params is None else params
+        return self.reset_env(key, params)
+
+    def step(
+        self, key: PRNGKey, state: EnvState, action: Array, params: EnvParams | None = None
+    ) -> tuple[Array, EnvState, Array, Array, Array, dict]:
+        """One auto-resetting transition.
+
+        Returns (obs, state, reward, terminated, truncated, info) with `info["final_obs"]` the
+        observation that ended the episode (equal to `obs` when the episode goes on).
+        """
+        params = self.default_params if params is None else params
+        key_step, key_reset = jax.random.split(key)
+        obs_st, state_st, reward, terminated, info = self.step_env(key_step, state, action, params)
+        truncated = state_st.time >= params.max_steps_in_episode
+        done = jnp.logical_or(terminated, truncated)
+        obs_re, state_re = self.reset_env(key_reset, params)
+        state = jax.tree.map(lambda a, b: jnp.where(done, a, b), state_re, state_st)
+        obs = jnp.where(done, obs_re, obs_st)
+        info = dict(info)
+        info["final_obs"] = obs_st
+        return (
+            obs,
+            state,
+            jnp.asarray(reward, jnp.float32),
+            jnp.asarray(terminated, jnp.bool_),
+            jnp.asarray(truncated, jnp.bool_),
+            info,
+        )
+
+    # -- helpers -----------------------------------------------------------------------------
+    @property
+    def name(self) -> str:
+        return self.id
+
+    def num_actions(self, params: EnvParams | None = None) -> int:
+        space = self.action_space(self.default_params if params is None else params)
+        if not isinstance(space, Discrete):
+            raise TypeError(f"{self.id} has a continuous action space")
+        return space.n
+
+    def __repr__(self) -> str:
+        return f"<{type(self).__name__} {self.id}>"

@@ -1,0 +1,3 @@
+from jaxrl.train import main
+
+raise SystemExit(main())

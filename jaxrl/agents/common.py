@@ -1,0 +1,113 @@
+"""What the agents share: configs whose float fields are hyper-parameter leaves, the Algorithm
+record every agent returns, optimizers with a traced learning rate, and the actor-critic pair."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import optax
+
+from jaxrl.networks import PolicyNet, ValueNet
+
+
+def field(default, help: str, **kw):
+    """A config field with its `--help` text."""
+    return dataclasses.field(default=default, metadata={"help": help}, **kw)
+
+
+def hyperparams(config) -> dict[str, jax.Array]:
+    """The float fields of a config: they live in the training state as pytree leaves, so runs
+    can be vmapped over them (a sweep compiles once). Everything else is static."""
+    return {
+        f.name: jnp.float32(getattr(config, f.name))
+        for f in dataclasses.fields(config)
+        if isinstance(getattr(config, f.name), float)
+    }
+
+
+@dataclasses.dataclass(frozen=True)
+class Algorithm:
+    """An agent as pure functions; the loop drives it and knows nothing else about it.
+
+    init(key, hp=None) -> state             hp: a dict of float leaves (defaults from the config)
+    update(state) -> (state, metrics)        one iteration: act in num_envs envs, learn
+    act(params, obs, key, greedy) -> action  obs: [*obs_shape] (vmap for batches)
+    policy_params(state) -> params           what `act` needs, for evaluation and export
+    """
+
+    name: str
+    config: Any
+    init: Callable
+    update: Callable
+    act: Callable
+    policy_params: Callable
+    steps_per_update: int  # env steps of one `update` (all envs together)
+
+
+def make_optimizer(name: str, max_grad_norm, eps: float = 1e-5) -> optax.GradientTransformation:
+    """Gradient clipping then Adam / RMSProp / SGD *direction* — the learning rate is applied by
+    `apply_gradients`, so that it can be a traced hyper-parameter."""
+    if name == "adam":
+        direction = optax.scale_by_adam(eps=eps)
+    elif name == "rmsprop":
+        direction = optax.scale_by_rms(decay=0.99, eps=eps)
+    elif name == "sgd":
+        direction = optax.identity()
+    else:
+        raise ValueError(f"unknown optimizer {name!r}; choose adam, rmsprop or sgd")
+    return optax.chain(optax.clip_by_global_norm(max_grad_norm), direction)
+
+
+def learning_rate(lr, updates, num_updates: int | None, anneal: bool):
+    """`lr`, or `lr` decayed linearly to 0 over `num_updates` updates when `anneal` is set."""
+    if not anneal or not num_updates:
+        return lr
+    return lr * jnp.maximum(1.0 - updates / num_updates, 0.0)
+
+
+def num_updates_for(total_steps: int | None, steps_per_update: int) -> int | None:
+    if not total_steps:
+        return None
+    return -(-total_steps // steps_per_update)
+
+
+def apply_gradients(tx, grads, opt_state, params, lr):
+    """One optimizer step: params - lr * direction(grads)."""
+    updates, opt_state = tx.update(grads, opt_state, params)
+    params = jax.tree.map(lambda p, u: p - lr * u, params, updates)
+    return params, opt_state
+
+
+class ActorCritic:
+    """A policy network and a separate value network over the same observation."""
+
+    def __init__(self, vec_env, hidden, activation):
+        self.policy = PolicyNet(vec_env.action_dim, vec_env.discrete, tuple(hidden), activation)
+        self.value = ValueNet(tuple(hidden), activation)
+        self.obs_shape = vec_env.obs_shape
+        self.discrete = vec_env.discrete
+
+    def init(self, key):
+        k1, k2 = jax.random.split(key)
+        dummy = jnp.zeros(self.obs_shape, jnp.float32)
+        return {"policy": self.policy.init(k1, dummy), "value": self.value.init(k2, dummy)}
+
+    def dist(self, params, obs):
+        return self.policy.apply(params["policy"], obs)
+
+    def values(self, params, obs):
+        return self.value.apply(params["value"], obs)
+
+    def sample(self, params, key, obs):
+        """-> (action, log_prob) for a batch of observations."""
+        dist = self.dist(params, obs)
+        action = dist.sample(key)
+        return action, dist.log_prob(action)
+
+    def act(self, params, obs, key, greedy=False):
+        dist = self.dist(params, obs)
+        return dist.mode() if greedy else dist.sample(key)

@@ -1,0 +1,133 @@
+"""REINFORCE: Monte-Carlo policy gradient (Williams 1992), with an optional baseline.
+
+Every update rolls out `rollout_len` steps in `num_envs` envs (the envs run on across updates),
+computes each step's discounted return-to-go inside its episode, and takes one gradient step on
+-E[log pi(a|s) (G - b)]. Only steps whose episode ends inside the rollout carry a complete
+Monte-Carlo return; the steps of an episode still running when the rollout stops are masked out
+of the loss (their returns would be truncated, i.e. biased), so `rollout_len` should be at least
+the episode limit. Baselines: "value" (a learned V(s), trained on the same returns), "mean" (the
+batch mean return) or "none". `normalize_returns` standardises the advantages per batch.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+
+from jaxrl import losses
+from jaxrl.agents.a2c import A2CState
+from jaxrl.agents.common import (
+    ActorCritic,
+    Algorithm,
+    apply_gradients,
+    field,
+    hyperparams,
+    learning_rate,
+    make_optimizer,
+    num_updates_for,
+)
+from jaxrl.rollout import EnvCarry, Transition, VecEnv, episode_metrics, rollout
+
+BASELINES = ("value", "mean", "none")
+
+
+@dataclasses.dataclass(frozen=True)
+class ReinforceConfig:
+    num_envs: int = field(16, "parallel environments")
+    rollout_len: int = field(500, "env steps per env between updates (>= the episode limit)")
+    baseline: str = field("value", "baseline: value, mean or none")
+    normalize_returns: bool = field(True, "standardise the advantages per batch")
+    hidden: tuple[int, ...] = field((64, 64), "hidden layer widths")
+    activation: str = field("tanh", "activation: tanh, relu, elu, gelu or silu")
+    anneal_lr: bool = field(False, "decay the learning rate linearly to 0 over the run")
+    lr: float = field(3e-3, "learning rate")
+    gamma: float = field(0.99, "discount factor")
+    ent_coef: float = field(0.0, "entropy bonus coefficient")
+    vf_coef: float = field(0.5, "value loss coefficient (baseline=value)")
+    max_grad_norm: float = field(1.0, "global gradient-norm clip")
+
+
+def monte_carlo_returns(traj: Transition, gamma):
+    """(returns [T, N], complete [T, N]): discounted return-to-go within each episode, and
+    whether the step's episode ends inside the rollout (its return is complete)."""
+    done = (traj.terminated | traj.truncated).astype(jnp.float32)
+    returns = losses.discounted_returns(traj.reward, gamma * (1.0 - done), jnp.zeros_like(done[0]))
+
+    def seen_end(later, d):
+        now = jnp.maximum(d, later)
+        return now, now
+
+    _, complete = jax.lax.scan(seen_end, jnp.zeros_like(done[0]), done, reverse=True)
+    return returns, complete.astype(bool)
+
+
+def reinforce_loss(ac, params, traj, returns, mask, hp, baseline, normalize):
+    dist = ac.dist(params, traj.obs)
+    log_prob = dist.log_prob(traj.action)
+    metrics = {}
+    if baseline == "value":
+        values = ac.values(params, traj.obs)
+        adv = returns - jax.lax.stop_gradient(values)
+        vl = losses.value_loss(values, returns, mask)
+        metrics["value_loss"] = vl
+    elif baseline == "mean":
+        adv = returns - losses.masked_mean(returns, mask)
+        vl = 0.0
+    else:
+        adv, vl = returns, 0.0
+    if normalize:
+        adv = losses.normalize(adv, mask)
+    pg = losses.policy_gradient_loss(log_prob, adv, mask)
+    ent = -losses.entropy_loss(dist.entropy(), mask)
+    loss = pg + hp["vf_coef"] * vl - hp["ent_coef"] * ent
+    metrics.update(loss=loss, policy_loss=pg, entropy=ent, used_fraction=jnp.mean(mask))
+    return loss, metrics
+
+
+def make(env, env_params, config: ReinforceConfig = ReinforceConfig(),
+         total_steps: int | None = None) -> Algorithm:
+    if config.baseline not in BASELINES:
+        raise ValueError(f"unknown baseline {config.baseline!r}; choose one of {BASELINES}")
+    vec_env = VecEnv(env, env_params, config.num_envs)
+    ac = ActorCritic(vec_env, config.hidden, config.activation)
+    num_updates = num_updates_for(total_steps, config.num_envs * config.rollout_len)
+
+    def tx(hp):
+        return make_optimizer("adam", hp["max_grad_norm"])
+
+    def init(key, hp=None):
+        hp = hyperparams(config) if hp is None else hp
+        k_net, k_env, key = jax.random.split(key, 3)
+        params = ac.init(k_net)
+        obs, env_state = vec_env.reset(k_env)
+        return A2CState(params, tx(hp).init(params), EnvCarry(env_state, obs), key, hp,
+                        jnp.int32(0))
+
+    def update(state):
+        key, k_roll = jax.random.split(state.key)
+        policy = lambda k, obs: ac.sample(state.params, k, obs)  # noqa: E731
+        env_carry, traj = rollout(vec_env, policy, state.env, k_roll, config.rollout_len)
+        returns, mask = monte_carlo_returns(traj, state.hp["gamma"])
+        grads, metrics = jax.grad(reinforce_loss, argnums=1, has_aux=True)(
+            ac, state.params, traj, returns, mask, state.hp, config.baseline,
+            config.normalize_returns,
+        )
+        lr = learning_rate(state.hp["lr"], state.updates, num_updates, config.anneal_lr)
+        params, opt_state = apply_gradients(tx(state.hp), grads, state.opt_state, state.params, lr)
+        metrics.update(episode_metrics(traj))
+        state = state.replace(
+            params=params, opt_state=opt_state, env=env_carry, key=key, updates=state.updates + 1
+        )
+        return state, metrics
+
+    return Algorithm(
+        name="reinforce",
+        config=config,
+        init=init,
+        update=update,
+        act=ac.act,
+        policy_params=lambda state: state.params,
+        steps_per_update=config.num_envs * config.rollout_len,
+    )

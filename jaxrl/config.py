@@ -1,0 +1,130 @@
+"""Typed run configuration: the algorithm registry, tuned presets, validation with one-line errors.
+
+A run is described by a `RunConfig` (what to train, for how long, where to write) plus the
+algorithm's own config dataclass (its hyper-parameters). Both are plain dataclasses, written to
+`config.json` in the run folder, from which `--config` re-creates the same run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+from typing import Any
+
+import envs
+from envs.core import Box, Discrete
+
+# name -> (module, config class, action spaces it supports, one-line description)
+ALGORITHMS: dict[str, tuple[str, str, tuple[str, ...], str]] = {
+    "ppo": ("jaxrl.agents.ppo", "PPOConfig", ("discrete", "continuous"),
+            "proximal policy optimisation (clipped surrogate)"),
+    "a2c": ("jaxrl.agents.a2c", "A2CConfig", ("discrete", "continuous"),
+            "synchronous advantage actor-critic"),
+    "reinforce": ("jaxrl.agents.reinforce", "ReinforceConfig", ("discrete", "continuous"),
+                  "Monte-Carlo policy gradient with a baseline"),
+}
+
+DEFAULT_ALGO = "ppo"
+DEFAULT_ENV = "CartPole-v1"
+
+# Tuned settings per (algo, env): total env steps per seed and config overrides.
+# Flags and config files override these.
+PRESETS: dict[tuple[str, str], dict[str, Any]] = {
+    ("ppo", "CartPole-v1"): {"total_steps": 200_000},
+    ("a2c", "CartPole-v1"): {"total_steps": 500_000, "lr": 1e-3},
+    ("reinforce", "CartPole-v1"): {"total_steps": 500_000, "lr": 1e-2},
+    ("a2c", "Acrobot-v1"): {"total_steps": 500_000, "lr": 1e-3},
+}
+DEFAULT_TOTAL_STEPS = 500_000
+
+
+class ConfigError(ValueError):
+    """A bad configuration; its message is one line meant for the user."""
+
+
+@dataclasses.dataclass
+class RunConfig:
+    algo: str = DEFAULT_ALGO
+    env: str = DEFAULT_ENV
+    env_params: dict = dataclasses.field(default_factory=dict)
+    num_seeds: int = 1
+    total_steps: int | None = None  # per seed; None = the preset's
+    seed: int = 0
+    chunk_updates: int = 0  # updates per jitted chunk; 0 = about 20 chunks per run
+    eval_episodes: int = 32
+    out: str | None = None
+
+
+def algo_module(name: str):
+    if name not in ALGORITHMS:
+        raise ConfigError(f"unknown algo {name!r}; choose one of: {', '.join(ALGORITHMS)}")
+    return importlib.import_module(ALGORITHMS[name][0])
+
+
+def algo_config_class(name: str):
+    return getattr(algo_module(name), ALGORITHMS[name][1])
+
+
+def preset(algo: str, env_id: str) -> dict[str, Any]:
+    return dict(PRESETS.get((algo, env_id), {}))
+
+
+def make_env(run: RunConfig):
+    try:
+        return envs.make(run.env, **run.env_params)
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
+
+
+def validate(run: RunConfig, algo_cfg) -> None:
+    """Raise ConfigError (one line) for anything that cannot run."""
+    algo_module(run.algo)
+    env, env_params = make_env(run)
+    for name in ("num_seeds", "eval_episodes"):
+        if getattr(run, name) <= 0:
+            raise ConfigError(f"--{name.replace('_', '-')} must be positive, got {getattr(run, name)}")
+    if run.total_steps is not None and run.total_steps <= 0:
+        raise ConfigError(f"--total-steps must be positive, got {run.total_steps}")
+    if run.chunk_updates < 0:
+        raise ConfigError(f"--chunk-updates must be >= 0, got {run.chunk_updates}")
+    space = env.action_space(env_params)
+    kind = "discrete" if isinstance(space, Discrete) else "continuous"
+    if isinstance(space, Box) and len(space.shape) != 1:
+        raise ConfigError(f"{run.env} has a {space.shape}-shaped action space; only vectors work")
+    if kind not in ALGORITHMS[run.algo][2]:
+        other = "continuous" if kind == "discrete" else "discrete"
+        raise ConfigError(
+            f"{run.algo} needs a {other} action space but {run.env} has a {kind} one"
+        )
+    for f in dataclasses.fields(algo_cfg):
+        value = getattr(algo_cfg, f.name)
+        flag = "--" + f.name.replace("_", "-")
+        if isinstance(value, bool):
+            continue
+        if isinstance(value, int) and value <= 0:
+            raise ConfigError(f"{flag} must be positive, got {value}")
+        if isinstance(value, float):
+            if value != value or value in (float("inf"), float("-inf")):
+                raise ConfigError(f"{flag} must be finite, got {value}")
+            if f.name in ("lr", "actor_lr", "critic_lr", "max_grad_norm") and value <= 0:
+                raise ConfigError(f"{flag} must be > 0, got {value}")
+            if f.name == "gamma" and not 0.0 < value <= 1.0:
+                raise ConfigError(f"{flag} must be in (0, 1], got {value}")
+            if f.name in ("gae_lambda", "tau") and not 0.0 <= value <= 1.0:
+                raise ConfigError(f"{flag} must be in [0, 1], got {value}")
+            if value < 0 and f.name.endswith(("_coef", "_eps", "_noise", "epsilon")):
+                raise ConfigError(f"{flag} must be >= 0, got {value}")
+        if isinstance(value, tuple) and (not value or any(w <= 0 for w in value)):
+            raise ConfigError(f"{flag} needs positive layer widths, got {value}")
+    if hasattr(algo_cfg, "activation"):
+        from jaxrl.networks import ACTIVATIONS
+
+        if algo_cfg.activation not in ACTIVATIONS:
+            raise ConfigError(
+                f"--activation must be one of {', '.join(ACTIVATIONS)}, got {algo_cfg.activation!r}"
+            )
+    # Algorithm-specific checks live in each agent's `make`; surface them as ConfigError.
+    try:
+        algo_module(run.algo).make(env, env_params, algo_cfg, total_steps=run.total_steps)
+    except (ValueError, TypeError) as e:
+        raise ConfigError(str(e).splitlines()[0]) from None

@@ -1,0 +1,89 @@
+"""Run-folder writers: per-chunk metrics as CSV (one row per seed per chunk), and a progress bar."""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import sys
+
+import numpy as np
+
+
+class CSVLogger:
+    """Appends one row per seed per chunk to `metrics.csv`; columns fixed by the first chunk."""
+
+    def __init__(self, path: str):
+        self.path = path
+        self.columns: list[str] | None = None
+        self._file = None
+
+    def __call__(self, info, states=None):
+        names = sorted(info.metrics)
+        if self.columns is None:
+            self.columns = ["chunk", "env_steps", "wall_time", "seed", *names]
+            new = not os.path.exists(self.path) or os.path.getsize(self.path) == 0
+            self._file = open(self.path, "a", newline="")
+            if new:
+                csv.writer(self._file).writerow(self.columns)
+        writer = csv.writer(self._file)
+        num_seeds = np.asarray(info.metrics[names[0]]).reshape(-1).shape[0]
+        for s in range(num_seeds):
+            row = [info.index, info.env_steps, f"{info.wall_time:.3f}", s]
+            for n in self.columns[4:]:
+                v = np.asarray(info.metrics.get(n, np.nan), np.float64).reshape(-1)
+                row.append(f"{v[s] if v.size > 1 else v[0]:.6g}")
+            writer.writerow(row)
+        self._file.flush()
+
+    def close(self):
+        if self._file is not None:
+            self._file.close()
+
+
+def read_metrics(path: str) -> dict[str, np.ndarray]:
+    """metrics.csv -> {column: array [chunks, seeds]}."""
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        return {}
+    seeds = sorted({int(r["seed"]) for r in rows})
+    chunks = sorted({int(r["chunk"]) for r in rows})
+    out = {}
+    for name in rows[0]:
+        arr = np.full((len(chunks), len(seeds)), np.nan)
+        for r in rows:
+            try:
+                arr[chunks.index(int(r["chunk"])), seeds.index(int(r["seed"]))] = float(r[name])
+            except ValueError:
+                pass
+        out[name] = arr
+    return out
+
+
+class Progress:
+    """A tqdm bar over env steps with steps/s, ETA and the current mean return (or silence)."""
+
+    def __init__(self, total_steps: int, num_seeds: int, quiet: bool = False, desc: str = ""):
+        self.bar = None
+        self.num_seeds = num_seeds
+        self.done = 0
+        if not quiet:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total_steps * num_seeds, unit="step", unit_scale=True,
+                            desc=desc, file=sys.stderr, dynamic_ncols=True)
+
+    def __call__(self, info, states=None):
+        if self.bar is None:
+            return
+        total = info.env_steps * self.num_seeds
+        self.bar.update(total - self.done)
+        self.done = total
+        ret = np.asarray(info.metrics.get("episode_return", np.nan), np.float64)
+        mean = np.nanmean(ret) if np.any(np.isfinite(ret)) else math.nan
+        self.bar.set_postfix(ret=f"{mean:.1f}", refresh=False)
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.close()

@@ -1,0 +1,162 @@
+"""The one training loop: chunks of a jitted `lax.scan` over `update`, vmapped over seeds.
+
+    trainer = make_train(algo, num_seeds=8, updates_per_chunk=50)
+    states = trainer.init(jax.random.key(0))          # [num_seeds, ...] pytree
+    states, metrics = trainer.chunk(states)            # 50 updates of every seed, one XLA call
+
+`run` drives it: it calls `chunk` until the step budget is spent and, between chunks, hands the
+per-chunk metrics to callbacks (logging, progress, checkpoints). Metrics are reduced inside the
+chunk — counts and sums are added, everything else averaged — so memory does not grow with the
+run. The loop knows nothing about any algorithm.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxrl.agents.common import Algorithm, hyperparams
+
+# Metric names that are added over a chunk rather than averaged.
+SUMMED = ("episodes", "return_sum", "length_sum", "successes")
+
+
+def reduce_metrics(stacked: dict) -> dict:
+    """[updates, ...] metrics of one chunk -> one value per metric."""
+    out = {}
+    for name, value in stacked.items():
+        if name in SUMMED or name.endswith("_sum"):
+            out[name] = jnp.sum(value, axis=0)
+        elif name.endswith("_max"):
+            out[name] = jnp.max(value, axis=0)
+        else:
+            out[name] = jnp.mean(value, axis=0)
+    return out
+
+
+def finish_metrics(m: dict) -> dict:
+    """Host side: turn episode sums into means (NaN where no episode finished in the chunk)."""
+    m = dict(m)
+    if "episodes" in m:
+        episodes = np.asarray(m["episodes"], np.float64)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            m["episode_return"] = np.where(episodes > 0, m["return_sum"] / episodes, np.nan)
+            m["episode_length"] = np.where(episodes > 0, m["length_sum"] / episodes, np.nan)
+    return m
+
+
+@dataclasses.dataclass
+class Trainer:
+    algo: Algorithm
+    num_seeds: int
+    updates_per_chunk: int
+    init: Callable  # key -> states [num_seeds, ...]
+    init_batch: Callable  # (keys [S], hp {name: [S]}) -> states
+    chunk: Callable  # states -> (states, metrics {name: [S]})
+    trace_counter: list
+
+    @property
+    def traces(self) -> int:
+        """How many times the chunk function was traced (1 for a run that compiled once)."""
+        return self.trace_counter[0]
+
+    def compile(self, states) -> float:
+        """Compile the chunk function for `states` ahead of time; returns the seconds it took."""
+        t0 = time.perf_counter()
+        self.chunk = self.chunk.lower(states).compile()
+        return time.perf_counter() - t0
+
+    @property
+    def steps_per_chunk(self) -> int:
+        """Env steps per chunk, per seed."""
+        return self.algo.steps_per_update * self.updates_per_chunk
+
+
+def make_train(algo: Algorithm, num_seeds: int = 1, updates_per_chunk: int = 10) -> Trainer:
+    """Jitted init and chunk functions for `num_seeds` independent runs in one program."""
+    counter = [0]
+
+    def chunk_one(state):
+        state, stacked = jax.lax.scan(lambda s, _: algo.update(s), state, None, updates_per_chunk)
+        return state, reduce_metrics(stacked)
+
+    def chunk(states):
+        counter[0] += 1  # runs only while tracing
+        return jax.vmap(chunk_one)(states)
+
+    init_batch = jax.jit(jax.vmap(algo.init))
+
+    def init(key, hp: dict | None = None):
+        """States of `num_seeds` runs; seed i uses fold_in(key, i). hp: {name: [S]} or None."""
+        keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(jnp.arange(num_seeds))
+        if hp is None:
+            hp = {k: jnp.full((num_seeds,), v) for k, v in hyperparams(algo.config).items()}
+        return init_batch(keys, hp)
+
+    return Trainer(
+        algo=algo,
+        num_seeds=num_seeds,
+        updates_per_chunk=updates_per_chunk,
+        init=init,
+        init_batch=init_batch,
+        chunk=jax.jit(chunk, donate_argnums=0),
+        trace_counter=counter,
+    )
+
+
+def plan_chunks(steps_per_update: int, total_steps: int, updates_per_chunk: int) -> tuple[int, int]:
+    """(updates_per_chunk, num_chunks) covering `total_steps` per seed in whole chunks.
+
+    Every chunk has the same length, so the chunk function compiles once; the budget is rounded
+    up to whole updates and, when it is not a multiple of the chunk, the chunk is shortened.
+    """
+    num_updates = max(1, math.ceil(total_steps / steps_per_update))
+    updates_per_chunk = max(1, min(updates_per_chunk, num_updates))
+    num_chunks = math.ceil(num_updates / updates_per_chunk)
+    updates_per_chunk = math.ceil(num_updates / num_chunks)
+    return updates_per_chunk, num_chunks
+
+
+@dataclasses.dataclass
+class ChunkInfo:
+    index: int  # 0-based chunk number
+    num_chunks: int
+    env_steps: int  # per seed, after this chunk
+    wall_time: float  # seconds since the run began (compile included)
+    metrics: dict  # {name: np.ndarray [num_seeds]}
+
+
+def run(
+    trainer: Trainer,
+    states,
+    num_chunks: int,
+    callbacks: Sequence[Callable[[ChunkInfo, object], None]] = (),
+    start_chunk: int = 0,
+    start_time: float | None = None,
+):
+    """Call `trainer.chunk` `num_chunks - start_chunk` times; callbacks see each chunk's metrics.
+
+    Returns (final states, list of ChunkInfo). A callback may raise to stop the run.
+    """
+    t0 = time.perf_counter() if start_time is None else start_time
+    history = []
+    for i in range(start_chunk, num_chunks):
+        states, metrics = trainer.chunk(states)
+        metrics = finish_metrics(jax.device_get(metrics))
+        info = ChunkInfo(
+            index=i,
+            num_chunks=num_chunks,
+            env_steps=(i + 1) * trainer.steps_per_chunk,
+            wall_time=time.perf_counter() - t0,
+            metrics=metrics,
+        )
+        history.append(info)
+        for cb in callbacks:
+            cb(info, states)
+    return states, history

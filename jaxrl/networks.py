@@ -1,0 +1,139 @@
+"""Networks (flax.linen): MLP torsos, policy / value / Q heads, the Nature CNN."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import flax.linen as nn
+import jax.numpy as jnp
+import numpy as np
+
+from jaxrl.distributions import Categorical, DiagGaussian
+
+ACTIVATIONS = {"tanh": nn.tanh, "relu": nn.relu, "elu": nn.elu, "gelu": nn.gelu, "silu": nn.silu}
+
+
+def orthogonal(scale: float = np.sqrt(2)):
+    return nn.initializers.orthogonal(scale)
+
+
+class MLP(nn.Module):
+    """Dense layers with orthogonal init; the last layer has `out_dim` units and no activation."""
+
+    hidden: Sequence[int]
+    out_dim: int
+    activation: str = "tanh"
+    out_scale: float = 1.0
+
+    @nn.compact
+    def __call__(self, x):
+        act = ACTIVATIONS[self.activation]
+        for width in self.hidden:
+            x = act(nn.Dense(width, kernel_init=orthogonal(), bias_init=nn.initializers.zeros)(x))
+        return nn.Dense(
+            self.out_dim, kernel_init=orthogonal(self.out_scale), bias_init=nn.initializers.zeros
+        )(x)
+
+
+class PolicyNet(nn.Module):
+    """obs -> action distribution: Categorical logits, or a Gaussian with a learned log-std."""
+
+    action_dim: int
+    discrete: bool
+    hidden: Sequence[int] = (64, 64)
+    activation: str = "tanh"
+    init_log_std: float = 0.0
+
+    @nn.compact
+    def __call__(self, obs):
+        out = MLP(self.hidden, self.action_dim, self.activation, out_scale=0.01)(obs)
+        if self.discrete:
+            return Categorical(out)
+        log_std = self.param(
+            "log_std", nn.initializers.constant(self.init_log_std), (self.action_dim,)
+        )
+        return DiagGaussian(out, log_std)
+
+
+class ValueNet(nn.Module):
+    """obs -> scalar state value."""
+
+    hidden: Sequence[int] = (64, 64)
+    activation: str = "tanh"
+
+    @nn.compact
+    def __call__(self, obs):
+        return MLP(self.hidden, 1, self.activation, out_scale=1.0)(obs)[..., 0]
+
+
+class QNet(nn.Module):
+    """obs -> one Q-value per discrete action; optionally a dueling head (Wang et al. 2016)."""
+
+    num_actions: int
+    hidden: Sequence[int] = (64, 64)
+    activation: str = "relu"
+    dueling: bool = False
+
+    @nn.compact
+    def __call__(self, obs):
+        act = ACTIVATIONS[self.activation]
+        x = obs
+        for width in self.hidden:
+            x = act(nn.Dense(width)(x))
+        if not self.dueling:
+            return nn.Dense(self.num_actions)(x)
+        value = nn.Dense(1)(x)
+        advantage = nn.Dense(self.num_actions)(x)
+        return value + advantage - advantage.mean(axis=-1, keepdims=True)
+
+
+class DeterministicActor(nn.Module):
+    """obs -> action in [low, high] via tanh (DDPG / TD3)."""
+
+    action_dim: int
+    low: Sequence[float]
+    high: Sequence[float]
+    hidden: Sequence[int] = (256, 256)
+    activation: str = "relu"
+
+    @nn.compact
+    def __call__(self, obs):
+        act = ACTIVATIONS[self.activation]
+        x = obs
+        for width in self.hidden:
+            x = act(nn.Dense(width)(x))
+        x = nn.tanh(nn.Dense(self.action_dim)(x))
+        low, high = jnp.asarray(self.low), jnp.asarray(self.high)
+        return low + (x + 1.0) * 0.5 * (high - low)
+
+
+class QCritic(nn.Module):
+    """(obs, action) -> scalar Q-value (DDPG / TD3)."""
+
+    hidden: Sequence[int] = (256, 256)
+    activation: str = "relu"
+
+    @nn.compact
+    def __call__(self, obs, action):
+        act = ACTIVATIONS[self.activation]
+        x = jnp.concatenate([obs, action], axis=-1)
+        for width in self.hidden:
+            x = act(nn.Dense(width)(x))
+        return nn.Dense(1)(x)[..., 0]
+
+
+class NatureCNN(nn.Module):
+    """Mnih et al. 2015: conv 8x8/4 32, 4x4/2 64, 3x3/1 64, fc 512; uint8 [.., C, H, W] input."""
+
+    out_dim: int
+
+    @nn.compact
+    def __call__(self, x):
+        x = jnp.transpose(x, (*range(x.ndim - 3), x.ndim - 2, x.ndim - 1, x.ndim - 3))
+        x = x.astype(jnp.float32) / 255.0
+        x = nn.relu(nn.Conv(32, (8, 8), (4, 4), padding="VALID")(x))
+        x = nn.relu(nn.Conv(64, (4, 4), (2, 2), padding="VALID")(x))
+        x = nn.relu(nn.Conv(64, (3, 3), (1, 1), padding="VALID")(x))
+        x = x.reshape((*x.shape[:-3], -1))
+        x = nn.relu(nn.Dense(512)(x))
+        return nn.Dense(self.out_dim)(x)

@@ -1,0 +1,105 @@
+"""Vectorised env stepping and trajectories.
+
+`VecEnv` runs `num_envs` copies of an env in lock-step under `vmap` (with episode statistics and,
+for continuous actions, clipping into the action bounds). `rollout` scans a policy through it
+and returns a time-major `Transition` batch [T, num_envs, ...].
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from envs.core import Box, Discrete, Env, EnvParams
+from envs.wrappers import ClipAction, EpisodeStats
+
+
+class VecEnv:
+    """`num_envs` copies of `env` stepped together; every method is a pure function."""
+
+    def __init__(self, env: Env, params: EnvParams, num_envs: int):
+        self.env = EpisodeStats(ClipAction(env))
+        self.params = params
+        self.num_envs = num_envs
+        self.action_space = env.action_space(params)
+        self.observation_space = env.observation_space(params)
+        self.discrete = isinstance(self.action_space, Discrete)
+        if not (self.discrete or isinstance(self.action_space, Box)):
+            raise TypeError(f"unsupported action space {self.action_space}")
+        self.obs_shape = self.observation_space.shape
+        self.action_dim = self.action_space.n if self.discrete else self.action_space.shape[0]
+
+    def reset(self, key):
+        keys = jax.random.split(key, self.num_envs)
+        return jax.vmap(self.env.reset, in_axes=(0, None))(keys, self.params)
+
+    def step(self, key, state, action):
+        keys = jax.random.split(key, self.num_envs)
+        return jax.vmap(self.env.step, in_axes=(0, 0, 0, None))(keys, state, action, self.params)
+
+    def sample_actions(self, key):
+        keys = jax.random.split(key, self.num_envs)
+        return jax.vmap(self.action_space.sample)(keys)
+
+
+@struct.dataclass
+class Transition:
+    obs: jax.Array  # [T, N, *obs_shape]
+    action: jax.Array  # [T, N] or [T, N, action_dim]
+    reward: jax.Array  # [T, N]
+    terminated: jax.Array  # [T, N]
+    truncated: jax.Array  # [T, N]
+    next_obs: jax.Array  # [T, N, *obs_shape], the final obs where the episode ended
+    log_prob: jax.Array  # [T, N] (zeros for policies without one)
+    episode_done: jax.Array  # [T, N]
+    episode_return: jax.Array  # [T, N], the finished episode's return where episode_done
+    episode_length: jax.Array  # [T, N]
+
+
+@struct.dataclass
+class EnvCarry:
+    """What a rollout carries from one update to the next."""
+
+    env_state: object
+    obs: jax.Array  # [N, *obs_shape]
+
+
+# policy_fn(key, obs [N, ...]) -> (action [N, ...], log_prob [N])
+PolicyFn = Callable[[jax.Array, jax.Array], tuple[jax.Array, jax.Array]]
+
+
+def rollout(vec_env: VecEnv, policy_fn: PolicyFn, carry: EnvCarry, key, num_steps: int):
+    """Step `num_steps` times with `policy_fn`. Returns (carry, Transition [T, N, ...])."""
+
+    def body(carry, key):
+        k_act, k_env = jax.random.split(key)
+        action, log_prob = policy_fn(k_act, carry.obs)
+        obs, env_state, reward, term, trunc, info = vec_env.step(k_env, carry.env_state, action)
+        tr = Transition(
+            obs=carry.obs,
+            action=action,
+            reward=reward,
+            terminated=term,
+            truncated=trunc,
+            next_obs=info["final_obs"],
+            log_prob=log_prob,
+            episode_done=info["episode_done"],
+            episode_return=info["episode_return"],
+            episode_length=info["episode_length"],
+        )
+        return EnvCarry(env_state, obs), tr
+
+    return jax.lax.scan(body, carry, jax.random.split(key, num_steps))
+
+
+def episode_metrics(traj: Transition) -> dict:
+    """Sums over the finished episodes of a trajectory (the loop turns them into means)."""
+    done = traj.episode_done.astype(jnp.float32)
+    return {
+        "episodes": jnp.sum(done),
+        "return_sum": jnp.sum(done * traj.episode_return),
+        "length_sum": jnp.sum(done * traj.episode_length),
+    }

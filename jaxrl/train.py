@@ -1,0 +1,310 @@
+"""Command line: `python -m jaxrl.train [--algo A] [--env E] [flags]`.
+
+With no arguments it trains the embedded default, PPO on CartPole-v1 (the fastest of our
+algorithms on that task on a laptop CPU), evaluates it greedily and writes a run folder:
+
+    runs/<env>_<algo>_<time>/config.json        the resolved config (--config re-runs it)
+                             metrics.csv        one row per seed per chunk
+                             learning_curve.png mean and min-max band over seeds
+                             summary.json       final evaluation per seed
+
+Every algorithm hyper-parameter is a flag; `--algo NAME --help` lists that algorithm's.
+Bad input is a one-line error, exit code 2, and nothing is written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import datetime
+import json
+import os
+import sys
+import time
+
+from jaxrl.config import (
+    ALGORITHMS,
+    DEFAULT_ALGO,
+    DEFAULT_TOTAL_STEPS,
+    ConfigError,
+    RunConfig,
+    algo_config_class,
+    algo_module,
+    make_env,
+    preset,
+    validate,
+)
+
+RUN_FLAGS = {
+    "algo": (str, f"algorithm: {', '.join(ALGORITHMS)}"),
+    "env": (str, "environment id (see --list-envs)"),
+    "num_seeds": (int, "independent seeds trained together in one jitted program"),
+    "total_steps": (int, "env steps per seed (default: the tuned preset for algo x env)"),
+    "seed": (int, "base random seed; seed i of a run uses fold_in(seed, i)"),
+    "chunk_updates": (int, "updates per jitted chunk between host logging (0: ~20 chunks)"),
+    "eval_episodes": (int, "greedy evaluation episodes per seed at the end"),
+    "out": (str, "run folder (default runs/<env>_<algo>_<time>)"),
+}
+
+
+def _parse_value(text: str):
+    for cast in (int, float):
+        try:
+            return cast(text)
+        except ValueError:
+            pass
+    return {"true": True, "false": False}.get(text.lower(), text)
+
+
+def _tuple_of_ints(text: str) -> tuple[int, ...]:
+    try:
+        return tuple(int(x) for x in text.replace(" ", "").split(",") if x)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}")
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit code 2
+        raise ConfigError(message)
+
+
+def build_parser(algo: str) -> argparse.ArgumentParser:
+    cfg_cls = algo_config_class(algo)
+    p = _Parser(
+        prog="python -m jaxrl.train",
+        description="Train a jaxrl agent on a JAX environment, vmapped over seeds. With no "
+        "arguments: PPO on CartPole-v1, then a greedy evaluation and a run folder with "
+        "config.json, metrics.csv, learning_curve.png and summary.json.",
+        epilog="Algorithms: " + "; ".join(f"{k} ({v[3]})" for k, v in ALGORITHMS.items())
+        + ". Use --algo NAME --help for that algorithm's hyper-parameters.",
+        argument_default=argparse.SUPPRESS,
+    )
+    run = p.add_argument_group("run")
+    defaults = RunConfig()
+    for name, (typ, help_) in RUN_FLAGS.items():
+        default = getattr(defaults, name)
+        suffix = "" if default is None else f" (default: {default})"
+        run.add_argument("--" + name.replace("_", "-"), type=typ, help=help_ + suffix)
+    run.add_argument("--env-param", action="append", metavar="NAME=VALUE",
+                     help="override an env param, e.g. --env-param gravity=9.81 (repeatable)")
+    run.add_argument("--config", help="JSON file of a run (e.g. a run folder's config.json); "
+                     "flags override its values")
+    run.add_argument("--quiet", action="store_true", help="no progress bar, only the summary")
+    run.add_argument("--list-envs", action="store_true", help="print the env ids and exit")
+    hp = p.add_argument_group(f"{algo} hyper-parameters")
+    for f in dataclasses.fields(cfg_cls):
+        flag = "--" + f.name.replace("_", "-")
+        help_ = f"{f.metadata.get('help', '')} (default: {f.default})"
+        if f.type in ("bool", bool):
+            hp.add_argument(flag, action=argparse.BooleanOptionalAction, help=help_)
+        elif isinstance(f.default, tuple):
+            hp.add_argument(flag, type=_tuple_of_ints, help=help_ + "; comma-separated")
+        else:
+            typ = {"int": int, "float": float, "str": str}.get(f.type, type(f.default))
+            hp.add_argument(flag, type=typ, help=help_)
+    return p
+
+
+def parse_args(argv: list[str]) -> tuple[RunConfig, object, dict]:
+    """argv -> (RunConfig, algo config, extra {quiet, list_envs}). Raises ConfigError."""
+    pre = argparse.ArgumentParser(add_help=False, argument_default=argparse.SUPPRESS)
+    pre.add_argument("--algo")
+    pre.add_argument("--config")
+    known, _ = pre.parse_known_args(argv)
+    file_values: dict = {}
+    if getattr(known, "config", None):
+        try:
+            with open(known.config) as f:
+                file_values = json.load(f)
+        except (OSError, json.JSONDecodeError) as e:
+            raise ConfigError(f"cannot read --config {known.config}: {e}") from None
+        if not isinstance(file_values, dict):
+            raise ConfigError(f"--config {known.config} must hold a JSON object")
+    algo = getattr(known, "algo", None) or file_values.get("algo", DEFAULT_ALGO)
+    algo_module(algo)  # unknown algo -> ConfigError
+    args = vars(build_parser(algo).parse_args(argv))
+
+    # Precedence: dataclass defaults < preset < config file < flags.
+    run_fields = {f.name for f in dataclasses.fields(RunConfig)}
+    run_values = {k: v for k, v in file_values.items() if k in run_fields}
+    run_values.update({k: v for k, v in args.items() if k in run_fields})
+    run_values["algo"] = algo
+    env_params = dict(file_values.get("env_params", {}))
+    for item in args.get("env_param", []) or []:
+        if "=" not in item:
+            raise ConfigError(f"--env-param expects NAME=VALUE, got {item!r}")
+        k, v = item.split("=", 1)
+        env_params[k] = _parse_value(v)
+    run_values["env_params"] = env_params
+    unknown = set(file_values) - run_fields - {"algo_config"}
+    if unknown:
+        raise ConfigError(f"unknown key {sorted(unknown)[0]!r} in --config")
+    run = RunConfig(**run_values)
+
+    cfg_cls = algo_config_class(algo)
+    cfg_fields = {f.name: f for f in dataclasses.fields(cfg_cls)}
+    pre_values = preset(algo, run.env)
+    if run.total_steps is None:
+        run.total_steps = pre_values.get("total_steps", DEFAULT_TOTAL_STEPS)
+    cfg_values = {k: v for k, v in pre_values.items() if k in cfg_fields}
+    file_cfg = file_values.get("algo_config", {})
+    bad = set(file_cfg) - set(cfg_fields)
+    if bad:
+        raise ConfigError(f"unknown {algo} hyper-parameter {sorted(bad)[0]!r} in --config")
+    cfg_values.update(file_cfg)
+    cfg_values.update({k: v for k, v in args.items() if k in cfg_fields})
+    for k, v in cfg_values.items():  # JSON lists -> tuples, ints given for floats -> floats
+        default = cfg_fields[k].default
+        if isinstance(default, tuple) and isinstance(v, list):
+            cfg_values[k] = tuple(v)
+        elif isinstance(default, float) and isinstance(v, int) and not isinstance(v, bool):
+            cfg_values[k] = float(v)
+        elif type(default) is not type(cfg_values[k]):
+            raise ConfigError(f"{algo} hyper-parameter {k} must be {type(default).__name__}, "
+                              f"got {v!r}")
+    algo_cfg = cfg_cls(**cfg_values)
+    extra = {"quiet": args.get("quiet", False), "list_envs": args.get("list_envs", False)}
+    return run, algo_cfg, extra
+
+
+def resolved_config(run: RunConfig, algo_cfg) -> dict:
+    d = dataclasses.asdict(run)
+    d["algo_config"] = dataclasses.asdict(algo_cfg)
+    return d
+
+
+def prepare_out_dir(run: RunConfig) -> str:
+    out = run.out or os.path.join(
+        "runs", f"{run.env}_{run.algo}_{datetime.datetime.now():%Y%m%d-%H%M%S}"
+    )
+    if os.path.exists(os.path.join(out, "config.json")):
+        raise ConfigError(f"{out} already holds a run; choose another --out")
+    parent = os.path.dirname(os.path.abspath(out))
+    probe = parent
+    while not os.path.exists(probe):
+        probe = os.path.dirname(probe)
+    if not os.access(probe, os.W_OK):
+        raise ConfigError(f"cannot write to {out}: {probe} is not writable")
+    return out
+
+
+def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = None) -> dict:
+    """Train `run.num_seeds` seeds, evaluate greedily, write the run folder if `out_dir`.
+
+    Returns a summary dict (also written as summary.json) with the final states under "states".
+    """
+    import jax
+    import numpy as np
+
+    from jaxrl import evaluate, loop, plots
+    from jaxrl.logging import CSVLogger, Progress, read_metrics
+
+    env, env_params = make_env(run)
+    algo = algo_module(run.algo).make(env, env_params, algo_cfg, total_steps=run.total_steps)
+    wanted_chunk = run.chunk_updates or max(1, run.total_steps // algo.steps_per_update // 20)
+    updates_per_chunk, num_chunks = loop.plan_chunks(
+        algo.steps_per_update, run.total_steps, wanted_chunk
+    )
+    trainer = loop.make_train(algo, run.num_seeds, updates_per_chunk)
+    steps_per_seed = num_chunks * trainer.steps_per_chunk
+    if not quiet:
+        print(f"jaxrl: {run.algo} on {run.env}, {run.num_seeds} seed(s) x {steps_per_seed:,} "
+              f"env steps, {num_chunks} chunks of {updates_per_chunk} updates"
+              + (f" -> {out_dir}" if out_dir else ""), flush=True)
+
+    t0 = time.perf_counter()
+    states = trainer.init(jax.random.key(run.seed))
+    compile_s = trainer.compile(states)
+    t_run = time.perf_counter()
+    callbacks = []
+    csv_logger = CSVLogger(os.path.join(out_dir, "metrics.csv")) if out_dir else None
+    if csv_logger:
+        callbacks.append(csv_logger)
+    progress = Progress(steps_per_seed, run.num_seeds, quiet, desc=f"{run.algo} {run.env}")
+    callbacks.append(progress)
+    try:
+        states, history = loop.run(trainer, states, num_chunks, callbacks, start_time=t0)
+        jax.block_until_ready(states)
+    finally:
+        progress.close()
+        if csv_logger:
+            csv_logger.close()
+    train_s = time.perf_counter() - t0
+    run_s = time.perf_counter() - t_run
+
+    result = evaluate.evaluate_seeds(
+        algo, env, env_params, states, jax.random.key(run.seed + 1_000_003), run.eval_episodes
+    )
+    returns = np.asarray(result.returns)  # [seeds, episodes]
+    success = evaluate.success(run.env, result, int(env_params.max_steps_in_episode))
+    summary = {
+        "algo": run.algo,
+        "env": run.env,
+        "num_seeds": run.num_seeds,
+        "env_steps_per_seed": steps_per_seed,
+        "train_seconds": round(train_s, 3),
+        "compile_seconds": round(compile_s, 3),
+        "steps_per_second": round(steps_per_seed * run.num_seeds / max(run_s, 1e-9)),
+        "compiles": trainer.traces,
+        "eval_episodes_per_seed": run.eval_episodes,
+        "eval_return_mean": float(returns.mean()),
+        "eval_return_per_seed": [round(float(x), 3) for x in returns.mean(axis=1)],
+        "eval_success_rate_per_seed": None if success is None
+        else [round(float(x), 4) for x in np.asarray(success).mean(axis=1)],
+    }
+    if out_dir:
+        with open(os.path.join(out_dir, "summary.json"), "w") as f:
+            json.dump(summary, f, indent=2)
+        plots.learning_curve(read_metrics(os.path.join(out_dir, "metrics.csv")),
+                             os.path.join(out_dir, "learning_curve.png"),
+                             title=f"{run.algo} on {run.env}")
+    summary["states"] = states
+    summary["history"] = history
+    return summary
+
+
+def report(summary: dict, out_dir: str | None) -> None:
+    import numpy as np
+
+    per_seed = np.array(summary["eval_return_per_seed"])
+    print(f"trained {summary['num_seeds']} seed(s) x {summary['env_steps_per_seed']:,} steps in "
+          f"{summary['train_seconds']:.1f} s (compile {summary['compile_seconds']:.1f} s, "
+          f"{summary['compiles']} compile of the training chunk), "
+          f"{summary['steps_per_second']:,} env steps/s after compile")
+    line = (f"greedy evaluation, {summary['eval_episodes_per_seed']} episodes per seed: "
+            f"mean return {per_seed.mean():.1f}")
+    if len(per_seed) > 1:
+        line += f" (per seed min {per_seed.min():.1f}, max {per_seed.max():.1f})"
+    if summary["eval_success_rate_per_seed"] is not None:
+        line += f", success rate {np.mean(summary['eval_success_rate_per_seed']):.0%}"
+    print(line)
+    if out_dir:
+        print(f"wrote {out_dir}/: config.json metrics.csv learning_curve.png summary.json")
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    try:
+        run, algo_cfg, extra = parse_args(argv)
+        if extra["list_envs"]:
+            import envs
+
+            print("\n".join(envs.list_envs()))
+            return 0
+        validate(run, algo_cfg)
+        out_dir = prepare_out_dir(run)
+    except ConfigError as e:
+        print(f"jaxrl.train: error: {e}", file=sys.stderr)
+        return 2
+    os.makedirs(out_dir, exist_ok=True)
+    tmp = os.path.join(out_dir, "config.json.tmp")
+    with open(tmp, "w") as f:
+        json.dump(resolved_config(run, algo_cfg), f, indent=2)
+    os.replace(tmp, os.path.join(out_dir, "config.json"))
+    summary = train(run, algo_cfg, quiet=extra["quiet"], out_dir=out_dir)
+    report(summary, out_dir)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

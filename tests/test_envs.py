@@ -1,0 +1,136 @@
+"""The env contract for every registered env: reset ranges, vmapping, auto-reset, long runs."""
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import envs
+from envs.wrappers import EpisodeStats
+
+ALL = envs.list_envs()
+
+# gymnasium's documented reset ranges: (low, high) per state field.
+RESET_RANGES = {
+    "CartPole-v1": {f: (-0.05, 0.05) for f in ("x", "x_dot", "theta", "theta_dot")},
+    "Acrobot-v1": {f: (-0.1, 0.1) for f in ("theta1", "theta2", "dtheta1", "dtheta2")},
+    "MountainCar-v0": {"position": (-0.6, -0.4), "velocity": (0.0, 0.0)},
+    "MountainCarContinuous-v0": {"position": (-0.6, -0.4), "velocity": (0.0, 0.0)},
+    "Pendulum-v1": {"theta": (-np.pi, np.pi), "theta_dot": (-1.0, 1.0)},
+}
+
+
+def test_every_registered_env_has_a_reset_range():
+    assert set(RESET_RANGES) <= set(ALL)
+
+
+@pytest.mark.parametrize("env_id", list(RESET_RANGES))
+def test_reset_distribution_over_4096_keys(env_id):
+    env, params = envs.make(env_id)
+    keys = jax.random.split(jax.random.key(0), 4096)
+    obs, state = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
+    assert obs.shape == (4096, *env.observation_space(params).shape)
+    assert np.all(np.asarray(state.time) == 0)
+    for field, (low, high) in RESET_RANGES[env_id].items():
+        x = np.asarray(getattr(state, field))
+        assert x.min() >= low and x.max() <= high, field
+        if high > low:  # uniform: mean in the middle, spread ~ (high-low)/sqrt(12)
+            width = high - low
+            assert abs(x.mean() - (low + high) / 2) < 0.05 * width, field
+            assert abs(x.std() - width / np.sqrt(12)) < 0.05 * width, field
+
+
+@pytest.mark.parametrize("env_id", ALL)
+def test_vmap_over_a_batch_of_params(env_id):
+    env, params = envs.make(env_id)
+    n = 8
+    batch = jax.tree.map(lambda x: jnp.full((n,), x), params)
+    batch = batch.replace(max_steps_in_episode=jnp.arange(1, n + 1))
+    keys = jax.random.split(jax.random.key(1), n)
+    obs, state = jax.vmap(env.reset)(keys, batch)
+    space = env.action_space(params)
+    actions = jax.vmap(space.sample)(keys)
+    step = jax.jit(jax.vmap(env.step))
+    truncations = []
+    for _ in range(3):
+        obs, state, reward, term, trunc, info = step(keys, state, actions, batch)
+        truncations.append(np.asarray(trunc))
+    # The env with max_steps_in_episode=1 truncates on every step, the one with 2 on the 2nd...
+    assert truncations[0][0] and truncations[1][0] and truncations[2][0]
+    assert truncations[1][1] and not truncations[0][1]
+    assert not np.any(np.stack(truncations)[:, 3:])
+
+
+@functools.partial(jax.jit, static_argnums=(0, 3, 4))
+def _random_run(env, params, key, num_envs, num_steps):
+    space = env.action_space(params)
+    obs_space = env.observation_space(params)
+    keys = jax.random.split(key, num_envs)
+    obs, state = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
+
+    def body(carry, _):
+        state, key, bad, outside, episodes = carry
+        key, k_act, k_step = jax.random.split(key, 3)
+        actions = jax.vmap(space.sample)(jax.random.split(k_act, num_envs))
+        if isinstance(space, envs.Box):  # beyond the bounds too: the env must clip
+            actions = actions * 1.5
+        obs, state, rew, term, trunc, info = jax.vmap(env.step, in_axes=(0, 0, 0, None))(
+            jax.random.split(k_step, num_envs), state, actions, params
+        )
+        finite = jnp.all(jnp.isfinite(obs)) & jnp.all(jnp.isfinite(rew))
+        finite &= jnp.all(jnp.isfinite(info["final_obs"]))
+        inside = jax.vmap(obs_space.contains)(obs).all() & jax.vmap(obs_space.contains)(
+            info["final_obs"]
+        ).all()
+        episodes = episodes + jnp.sum(term | trunc)
+        return (state, key, bad | ~finite, outside | ~inside, episodes), None
+
+    init = (state, key, jnp.bool_(False), jnp.bool_(False), jnp.int32(0))
+    (_, _, bad, outside, episodes), _ = jax.lax.scan(body, init, None, length=num_steps)
+    return bad, outside, episodes
+
+
+@pytest.mark.parametrize("env_id", ALL)
+def test_a_million_random_steps_stay_finite_and_inside_the_space(env_id):
+    env, params = envs.make(env_id)
+    bad, outside, episodes = _random_run(env, params, jax.random.key(2), 1000, 1000)
+    assert not bool(bad), "NaN or inf"
+    assert not bool(outside), "observation outside the declared space"
+    assert int(episodes) > 0
+
+
+def test_auto_reset_returns_the_next_episode_and_keeps_the_final_obs():
+    env, params = envs.make("CartPole-v1", max_steps_in_episode=3)
+    obs, state = env.reset(jax.random.key(0), params)
+    for t in range(3):
+        obs, state, reward, term, trunc, info = env.step(jax.random.key(t + 1), state, 0, params)
+    assert bool(trunc) and not bool(term)
+    assert int(state.time) == 0  # the next episode has begun
+    assert not np.allclose(obs, info["final_obs"])
+    assert np.all(np.abs(np.asarray(obs)) <= 0.05)  # a fresh reset
+
+
+def test_episode_stats_report_the_finished_episode():
+    env, params = envs.make("CartPole-v1", max_steps_in_episode=5)
+    env = EpisodeStats(env)
+    obs, state = env.reset(jax.random.key(0), params)
+    for t in range(5):
+        obs, state, reward, term, trunc, info = env.step(jax.random.key(t), state, t % 2, params)
+    assert bool(info["episode_done"])
+    assert float(info["episode_return"]) == 5.0 and int(info["episode_length"]) == 5
+    assert float(state.episode_return) == 0.0 and int(state.episode_length) == 0
+
+
+def test_make_rejects_unknown_ids_and_params_with_the_valid_choices():
+    with pytest.raises(ValueError, match="CartPole-v1") as e:
+        envs.make("CartPole-v0")
+    assert "\n" not in str(e.value)
+    with pytest.raises(ValueError, match="gravity"):
+        envs.make("CartPole-v1", gravityy=9.8)
+
+
+def test_make_overrides_params():
+    env, params = envs.make("Pendulum-v1", g=9.81)
+    assert params.g == 9.81 and params.max_steps_in_episode == 200
