@@ -22,6 +22,11 @@ ALGORITHMS: dict[str, tuple[str, str, tuple[str, ...], str]] = {
             "synchronous advantage actor-critic"),
     "reinforce": ("jaxrl.agents.reinforce", "ReinforceConfig", ("discrete", "continuous"),
                   "Monte-Carlo policy gradient with a baseline"),
+    "a3c": ("jaxrl.agents.a3c", "A3CConfig", ("discrete", "continuous"),
+            "asynchronous advantage actor-critic, emulated with real staleness"),
+    "dqn": ("jaxrl.agents.dqn", "DQNConfig", ("discrete",), "deep Q-network, double / dueling"),
+    "ddpg": ("jaxrl.agents.ddpg", "DDPGConfig", ("continuous",),
+             "deep deterministic policy gradient"),
 }
 
 DEFAULT_ALGO = "ppo"
@@ -34,6 +39,13 @@ PRESETS: dict[tuple[str, str], dict[str, Any]] = {
     ("a2c", "CartPole-v1"): {"total_steps": 500_000, "lr": 1e-3},
     ("reinforce", "CartPole-v1"): {"total_steps": 500_000, "lr": 1e-2},
     ("a2c", "Acrobot-v1"): {"total_steps": 500_000, "lr": 1e-3},
+    ("a3c", "CartPole-v1"): {"total_steps": 500_000, "lr": 5e-4, "optimizer": "adam"},
+    ("dqn", "CartPole-v1"): {"total_steps": 80_000, "gradient_steps": 4, "target_update_period": 125,
+                             "batch_size": 64, "loss": "mse", "hidden": (128, 128),
+                             "lr": 5e-4, "exploration_fraction": 0.2, "eps_end": 0.01},
+    ("ddpg", "Pendulum-v1"): {"total_steps": 20_000},
+    ("ppo", "Pendulum-v1"): {"total_steps": 200_000, "num_envs": 16, "rollout_len": 256,
+                             "num_epochs": 10, "num_minibatches": 32, "gamma": 0.95, "lr": 1e-3},
 }
 DEFAULT_TOTAL_STEPS = 500_000
 

@@ -31,6 +31,7 @@ def learning_curve(metrics: dict[str, np.ndarray], path: str, title: str = "") -
         if ret.shape[1] > 1:
             ax.fill_between(x, low, high, color="C0", alpha=0.25, label="min-max over seeds")
         ax.set_xlabel(label)
+        ax.ticklabel_format(axis="x", style="sci", scilimits=(-3, 4))
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("episode return (training)")
     axes[0].legend(loc="lower right", fontsize=8)

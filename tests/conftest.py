@@ -1,5 +1,10 @@
 import os
+import sys
 
-# Tests run on the CPU, in float32, with deterministic ordering.
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false")
+sys.path.insert(0, os.path.dirname(__file__))
+
+import jax  # noqa: E402
+
+# See jaxrl/__init__.py: synchronous CPU dispatch avoids a jax 0.10 CPU deadlock.
+jax.config.update("jax_cpu_enable_async_dispatch", False)

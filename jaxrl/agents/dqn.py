@@ -1,0 +1,177 @@
+"""DQN (Mnih et al. 2015) over many parallel envs, with double-DQN and dueling options.
+
+Every update steps all `num_envs` envs once with an epsilon-greedy policy (epsilon decays
+linearly over the first `exploration_fraction` of the run), stores the transitions, then takes
+`gradient_steps` TD steps on minibatches drawn from the replay buffer once it holds
+`learning_starts` transitions. The target network is copied every `target_update_period`
+updates (or tracked with Polyak averaging when `tau` < 1). TD targets bootstrap from the final
+observation on truncation and not on termination. Deviations from the paper: Adam, not RMSProp;
+the replay buffer and all envs live on the device.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from jaxrl import losses, replay
+from jaxrl.agents.common import Algorithm, apply_gradients, field, hyperparams, make_optimizer
+from jaxrl.networks import QNet
+from jaxrl.rollout import EnvCarry, VecEnv, episode_metrics, rollout
+
+
+@dataclasses.dataclass(frozen=True)
+class DQNConfig:
+    num_envs: int = field(4, "parallel environments (each update steps every one once)")
+    buffer_size: int = field(50_000, "replay capacity (transitions)")
+    batch_size: int = field(128, "minibatch size")
+    learning_starts: int = field(1_000, "transitions stored before learning starts")
+    gradient_steps: int = field(1, "TD steps per update")
+    target_update_period: int = field(100, "updates between target-network copies")
+    hidden: tuple[int, ...] = field((64, 64), "hidden layer widths")
+    activation: str = field("relu", "activation: tanh, relu, elu, gelu or silu")
+    double: bool = field(True, "double DQN targets (van Hasselt et al. 2016)")
+    dueling: bool = field(False, "dueling head (Wang et al. 2016)")
+    loss: str = field("huber", "TD loss: huber or mse")
+    exploration_steps: int = field(0, "env steps (per seed) of epsilon decay; 0 = use the fraction")
+    lr: float = field(1e-3, "learning rate")
+    gamma: float = field(0.99, "discount factor")
+    tau: float = field(1.0, "target update: 1 = hard copy every period, < 1 = Polyak every update")
+    eps_start: float = field(1.0, "initial epsilon")
+    eps_end: float = field(0.05, "final epsilon")
+    exploration_fraction: float = field(0.2, "fraction of the run over which epsilon decays")
+    max_grad_norm: float = field(10.0, "global gradient-norm clip")
+
+
+@struct.dataclass
+class DQNState:
+    params: dict
+    target_params: dict
+    opt_state: object
+    buffer: replay.ReplayState
+    env: EnvCarry
+    key: jax.Array
+    hp: dict
+    updates: jax.Array
+
+
+def epsilon(hp, env_steps, decay_steps):
+    frac = jnp.clip(env_steps / jnp.maximum(decay_steps, 1.0), 0.0, 1.0)
+    return hp["eps_start"] + frac * (hp["eps_end"] - hp["eps_start"])
+
+
+def dqn_loss(q_net, params, target_params, batch, hp, double: bool, kind: str):
+    q_tm1 = q_net.apply(params, batch["obs"])
+    q_t = q_net.apply(target_params, batch["next_obs"])
+    discount = hp["gamma"] * (1.0 - batch["terminated"])
+    if double:
+        target = losses.double_q_learning_target(
+            batch["reward"], discount, q_t, q_net.apply(params, batch["next_obs"])
+        )
+    else:
+        target = losses.q_learning_target(batch["reward"], discount, q_t)
+    err = losses.td_error(q_tm1, batch["action"], target)
+    loss = jnp.mean(losses.huber(err) if kind == "huber" else 0.5 * err**2)
+    return loss, {"loss": loss, "q_mean": jnp.mean(q_tm1)}
+
+
+def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | None = None
+         ) -> Algorithm:
+    vec_env = VecEnv(env, env_params, config.num_envs)
+    if not vec_env.discrete:
+        raise ValueError("dqn needs a discrete action space")
+    if config.loss not in ("huber", "mse"):
+        raise ValueError(f"unknown loss {config.loss!r}; choose huber or mse")
+    if config.batch_size > config.buffer_size or config.num_envs > config.buffer_size:
+        raise ValueError("buffer_size must be at least batch_size and num_envs")
+    q_net = QNet(vec_env.action_dim, tuple(config.hidden), config.activation, config.dueling)
+    budget = float(total_steps or 100_000)
+
+    def tx(hp):
+        return make_optimizer("adam", hp["max_grad_norm"])
+
+    def act(params, obs, key, greedy=False, eps=None):
+        q = q_net.apply(params, obs)
+        greedy_action = jnp.argmax(q, axis=-1).astype(jnp.int32)
+        if greedy:
+            return greedy_action
+        k1, k2 = jax.random.split(key)
+        eps = config.eps_end if eps is None else eps
+        random_action = jax.random.randint(k1, greedy_action.shape, 0, vec_env.action_dim)
+        return jnp.where(jax.random.uniform(k2, greedy_action.shape) < eps, random_action,
+                         greedy_action)
+
+    def init(key, hp=None):
+        hp = hyperparams(config) if hp is None else hp
+        k_net, k_env, key = jax.random.split(key, 3)
+        obs, env_state = vec_env.reset(k_env)
+        params = q_net.init(k_net, obs[0])
+        example = {
+            "obs": obs[0], "action": jnp.int32(0), "reward": jnp.float32(0.0),
+            "terminated": jnp.float32(0.0), "next_obs": obs[0],
+        }
+        return DQNState(params, params, tx(hp).init(params),
+                        replay.init(example, config.buffer_size), EnvCarry(env_state, obs), key,
+                        hp, jnp.int32(0))
+
+    def learn(state, key):
+        batch = replay.sample(state.buffer, key, config.batch_size)
+        grads, metrics = jax.grad(dqn_loss, argnums=1, has_aux=True)(
+            q_net, state.params, state.target_params, batch, state.hp, config.double, config.loss
+        )
+        params, opt_state = apply_gradients(
+            tx(state.hp), grads, state.opt_state, state.params, state.hp["lr"]
+        )
+        return state.replace(params=params, opt_state=opt_state), metrics
+
+    def update(state: DQNState):
+        key, k_roll, k_learn = jax.random.split(state.key, 3)
+        decay_steps = config.exploration_steps or state.hp["exploration_fraction"] * budget
+        eps = epsilon(state.hp, state.updates * config.num_envs, decay_steps)
+        policy = lambda k, obs: (  # noqa: E731
+            act(state.params, obs, k, greedy=False, eps=eps), jnp.zeros(obs.shape[0]))
+        env_carry, traj = rollout(vec_env, policy, state.env, k_roll, 1)
+        items = {
+            "obs": traj.obs[0], "action": traj.action[0], "reward": traj.reward[0],
+            "terminated": traj.terminated[0].astype(jnp.float32), "next_obs": traj.next_obs[0],
+        }
+        state = state.replace(buffer=replay.add(state.buffer, items), env=env_carry, key=key)
+
+        def train(state):
+            def step(s, k):
+                return learn(s, k)
+
+            state, metrics = jax.lax.scan(step, state, jax.random.split(k_learn,
+                                                                        config.gradient_steps))
+            return state, jax.tree.map(jnp.mean, metrics)
+
+        def skip(state):
+            return state, {"loss": jnp.float32(0.0), "q_mean": jnp.float32(0.0)}
+
+        ready = state.buffer.size >= config.learning_starts
+        state, metrics = jax.lax.cond(ready, train, skip, state)
+        updates = state.updates + 1
+        hard = (updates % config.target_update_period) == 0
+        target = jax.tree.map(
+            lambda t, o: jnp.where(hard, o, t), state.target_params, state.params
+        ) if config.target_update_period > 0 else state.target_params
+        target = jax.lax.cond(
+            state.hp["tau"] < 1.0,
+            lambda: losses.polyak(state.target_params, state.params, state.hp["tau"]),
+            lambda: target,
+        )
+        metrics = {**metrics, "epsilon": eps, **episode_metrics(traj)}
+        return state.replace(target_params=target, updates=updates), metrics
+
+    return Algorithm(
+        name="dqn",
+        config=config,
+        init=init,
+        update=update,
+        act=act,
+        policy_params=lambda state: state.params,
+        steps_per_update=config.num_envs,
+    )

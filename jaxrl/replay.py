@@ -1,0 +1,52 @@
+"""An on-device circular replay buffer as pure `(init, add, sample)` functions (optax's pair
+shape): fixed shapes, so it lives inside the jitted training state and vmaps over seeds.
+
+Items are any pytree; the agents store (obs, action, reward, terminated, next_obs) with
+`next_obs` the *final* observation where the episode ended, so truncated transitions bootstrap
+from it and terminated ones do not.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+
+@struct.dataclass
+class ReplayState:
+    data: object  # pytree, every leaf [capacity, ...]
+    pos: jax.Array  # next slot to write
+    size: jax.Array  # filled slots (<= capacity)
+
+    @property
+    def capacity(self) -> int:
+        return jax.tree.leaves(self.data)[0].shape[0]
+
+
+def init(example_item, capacity: int) -> ReplayState:
+    """An empty buffer for items shaped like `example_item` (one item, no batch axis)."""
+    data = jax.tree.map(
+        lambda x: jnp.zeros((capacity, *jnp.shape(x)), jnp.asarray(x).dtype), example_item
+    )
+    return ReplayState(data, jnp.int32(0), jnp.int32(0))
+
+
+def add(state: ReplayState, items) -> ReplayState:
+    """Write a batch of items (leading axis B <= capacity), overwriting the oldest slots."""
+    capacity = state.capacity
+    batch = jax.tree.leaves(items)[0].shape[0]
+    if batch > capacity:
+        raise ValueError(f"cannot add {batch} items to a buffer of capacity {capacity}")
+    idx = (state.pos + jnp.arange(batch)) % capacity
+    data = jax.tree.map(lambda buf, x: buf.at[idx].set(x), state.data, items)
+    return ReplayState(
+        data, (state.pos + batch) % capacity, jnp.minimum(state.size + batch, capacity)
+    )
+
+
+def sample(state: ReplayState, key, batch_size: int):
+    """`batch_size` items drawn uniformly, with replacement, from the filled slots only."""
+    idx = jax.random.randint(key, (batch_size,), 0, jnp.maximum(state.size, 1))
+    # The filled slots are 0..size-1 until the buffer wraps, then all of them.
+    return jax.tree.map(lambda buf: buf[idx], state.data)

@@ -1,0 +1,73 @@
+"""A3C emulation: K=1 is A2C exactly, staleness has its expected value, runs are reproducible."""
+
+import jax
+import numpy as np
+import pytest
+
+import envs
+from jaxrl.agents import a2c, a3c
+
+
+def _make(**kw):
+    env, params = envs.make("CartPole-v1")
+    return env, params, a3c.make(env, params, a3c.A3CConfig(**kw))
+
+
+def _run(algo, state, n):
+    update = jax.jit(algo.update)
+    history = []
+    for _ in range(n):
+        state, m = update(state)
+        history.append(jax.device_get(m))
+    return state, history
+
+
+@pytest.mark.parametrize("optimizer", ["rmsprop", "adam"])
+def test_one_actor_performs_exactly_the_updates_of_a2c(optimizer):
+    env, params, algo = _make(num_actors=1, envs_per_actor=4, t_max=5, optimizer=optimizer)
+    ref = a2c.make(env, params, a2c.A2CConfig(num_envs=4, rollout_len=5, optimizer=optimizer))
+    key = jax.random.key(3)
+    s3, _ = _run(algo, algo.init(key), 20)
+    s2, _ = _run(ref, ref.init(a3c.actor_keys(key, 1)[0]), 20)
+    for x, y in zip(jax.tree.leaves(s3.params), jax.tree.leaves(s2.params), strict=True):
+        np.testing.assert_allclose(x, y, rtol=1e-6, atol=1e-7)
+    assert not np.allclose(jax.tree.leaves(s3.params)[0],
+                           jax.tree.leaves(algo.init(key).params)[0])  # it did learn
+
+
+@pytest.mark.parametrize("timing,expected", [("after_push", lambda k: k - 1),
+                                             ("end_of_round", lambda k: (k - 1) / 2)])
+def test_mean_staleness_has_its_expected_value(timing, expected):
+    K = 8
+    _, _, algo = _make(num_actors=K, envs_per_actor=1, t_max=2, pull_timing=timing)
+    _, history = _run(algo, algo.init(jax.random.key(0)), 200)
+    mean = np.mean([float(m["staleness_mean"]) for m in history[1:]])  # round 0 starts fresh
+    assert mean == pytest.approx(expected(K), abs=0.25)
+    assert max(float(m["staleness_max"]) for m in history) <= 2 * (K - 1)
+
+
+def test_pulling_less_often_means_more_staleness():
+    K = 4
+    _, _, every = _make(num_actors=K, envs_per_actor=1, t_max=2, pull_every=1)
+    _, _, rarely = _make(num_actors=K, envs_per_actor=1, t_max=2, pull_every=3)
+    _, h1 = _run(every, every.init(jax.random.key(0)), 60)
+    _, h3 = _run(rarely, rarely.init(jax.random.key(0)), 60)
+    s1 = np.mean([float(m["staleness_mean"]) for m in h1[1:]])
+    s3 = np.mean([float(m["staleness_mean"]) for m in h3[1:]])
+    # pulling after every 3rd push: on average one extra round (K pushes) of staleness
+    assert s3 == pytest.approx(s1 + K, abs=1.0)
+
+
+def test_same_seed_same_result_and_actors_differ():
+    _, _, algo = _make(num_actors=4, envs_per_actor=2, t_max=3, shared_optimizer=False)
+    a, _ = _run(algo, algo.init(jax.random.key(5)), 5)
+    b, _ = _run(algo, algo.init(jax.random.key(5)), 5)
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
+        np.testing.assert_array_equal(np.asarray(jax.random.key_data(x) if
+                                                 jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key)
+                                                 else x),
+                                      np.asarray(jax.random.key_data(y) if
+                                                 jax.dtypes.issubdtype(y.dtype, jax.dtypes.prng_key)
+                                                 else y))
+    w = jax.tree.leaves(a.local_params)[0]
+    assert not np.allclose(w[0], w[1])  # the copies are pulled at different times

@@ -1,0 +1,93 @@
+"""`python -m jaxrl.train` as a user runs it: the default run, re-running a config, bad input."""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def cli(*args, cwd=None):
+    env = dict(os.environ, PYTHONPATH=ROOT)
+    return subprocess.run([sys.executable, "-m", "jaxrl.train", *args], capture_output=True,
+                          text=True, cwd=cwd or ROOT, env=env, timeout=600)
+
+
+def test_default_run_solves_cartpole_and_writes_the_run_folder(tmp_path):
+    out = tmp_path / "run"
+    p = cli("--quiet", "--out", str(out))
+    assert p.returncode == 0, p.stderr
+    assert "greedy evaluation" in p.stdout
+    for name in ("config.json", "metrics.csv", "learning_curve.png", "summary.json"):
+        assert (out / name).stat().st_size > 0, name
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["algo"] == "ppo" and summary["env"] == "CartPole-v1"
+    assert summary["compiles"] == 1
+    assert summary["eval_return_mean"] >= 475, summary
+
+    # The saved config re-runs the same run, bit for bit (CPU), into another folder.
+    again = tmp_path / "again"
+    p2 = cli("--quiet", "--config", str(out / "config.json"), "--out", str(again))
+    assert p2.returncode == 0, p2.stderr
+    summary2 = json.loads((again / "summary.json").read_text())
+    assert summary2["eval_return_per_seed"] == summary["eval_return_per_seed"]
+    assert (again / "metrics.csv").read_text().split("\n")[1:3] != []
+    rows1 = [r.split(",")[4:] for r in (out / "metrics.csv").read_text().splitlines()]
+    rows2 = [r.split(",")[4:] for r in (again / "metrics.csv").read_text().splitlines()]
+    assert rows1 == rows2  # identical metrics, chunk by chunk (wall-clock columns excluded)
+
+
+def test_eight_seeds_compile_once(tmp_path):
+    p = cli("--quiet", "--algo", "a2c", "--num-seeds", "8", "--total-steps", "20000",
+            "--eval-episodes", "2", "--out", str(tmp_path / "r"))
+    assert p.returncode == 0, p.stderr
+    summary = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert summary["compiles"] == 1 and len(summary["eval_return_per_seed"]) == 8
+
+
+def test_help_lists_the_chosen_algorithms_hyper_parameters():
+    p = cli("--help")
+    assert p.returncode == 0 and "--num-seeds" in p.stdout and "--clip-eps" in p.stdout
+    p = cli("--algo", "reinforce", "--help")
+    assert p.returncode == 0 and "--baseline" in p.stdout and "--clip-eps" not in p.stdout
+
+
+BAD = [
+    ["--algo", "nope"],
+    ["--env", "Nope-v0"],
+    ["--num-seeds", "0"],
+    ["--num-seeds", "-3"],
+    ["--total-steps", "0"],
+    ["--num-envs", "0"],
+    ["--lr", "0"],
+    ["--lr", "-1e-3"],
+    ["--lr", "abc"],
+    ["--gamma", "1.5"],
+    ["--gamma", "0"],
+    ["--gae-lambda", "2"],
+    ["--ent-coef", "-0.1"],
+    ["--hidden", "64,0"],
+    ["--hidden", "a,b"],
+    ["--activation", "sigmoidish"],
+    ["--num-minibatches", "3"],  # 8 envs x 128 steps is not divisible by 3
+    ["--env-param", "nonsense=1"],
+    ["--env-param", "novalue"],
+    ["--config", "/nonexistent/config.json"],
+    ["--unknown-flag", "1"],
+    ["--algo", "reinforce", "--baseline", "median"],
+    ["--eval-episodes", "0"],
+]
+
+
+@pytest.mark.parametrize("args", BAD, ids=[" ".join(a) for a in BAD])
+def test_bad_input_is_a_one_line_error_and_writes_nothing(args, tmp_path):
+    out = tmp_path / "run"
+    p = cli(*args, "--out", str(out))
+    assert p.returncode == 2, (p.stdout, p.stderr)
+    lines = [x for x in p.stderr.splitlines() if x.strip()]
+    assert len(lines) == 1 and lines[0].startswith("jaxrl.train: error:"), p.stderr
+    assert "Traceback" not in p.stderr
+    assert not out.exists()

@@ -1,0 +1,48 @@
+"""Every on-policy agent learns a small task within a CPU budget (4 seeds vmapped, one compile)."""
+
+import numpy as np
+import pytest
+
+from helpers import train_eval
+
+
+@pytest.mark.parametrize("algo", ["reinforce", "a2c", "ppo"])
+def test_learns_cartpole(algo):
+    returns, summary = train_eval(algo, "CartPole-v1", seed=1)
+    print(algo, "CartPole-v1 greedy returns per seed:", returns)
+    assert summary["compiles"] == 1
+    assert np.sum(returns >= 475) >= 3, returns
+
+
+def test_a2c_learns_acrobot():
+    returns, _ = train_eval("a2c", "Acrobot-v1", total_steps=300_000, seed=2)
+    print("a2c Acrobot-v1 greedy returns per seed:", returns)
+    # Random play scores about -500 (the limit); -100 is gymnasium's reward threshold.
+    assert np.sum(returns >= -100) >= 3, returns
+
+
+def test_ppo_learns_pendulum_with_gaussian_actions():
+    returns, _ = train_eval("ppo", "Pendulum-v1", num_seeds=2, seed=3)
+    print("ppo Pendulum-v1 greedy returns per seed:", returns)
+    # A random policy scores about -1200; swinging up and balancing scores above -200.
+    assert np.all(returns >= -300), returns
+
+
+def test_dqn_learns_cartpole():
+    returns, summary = train_eval("dqn", "CartPole-v1", seed=4)
+    print("dqn CartPole-v1 greedy returns per seed:", returns)
+    assert summary["compiles"] == 1
+    assert np.sum(returns >= 400) >= 3, returns
+
+
+def test_ddpg_learns_pendulum():
+    returns, _ = train_eval("ddpg", "Pendulum-v1", seed=5)
+    print("ddpg Pendulum-v1 greedy returns per seed:", returns)
+    assert np.sum(returns >= -250) >= 3, returns
+
+
+def test_a3c_with_eight_actors_learns_cartpole():
+    returns, summary = train_eval("a3c", "CartPole-v1", seed=6, num_actors=8)
+    print("a3c CartPole-v1 greedy returns per seed:", returns)
+    assert summary["compiles"] == 1
+    assert np.sum(returns >= 475) >= 3, returns

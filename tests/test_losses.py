@@ -1,0 +1,130 @@
+"""Losses, returns and distributions against numbers computed by hand (jit and no-jit)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxrl import losses
+from jaxrl.distributions import Categorical, DiagGaussian
+
+JIT = pytest.mark.parametrize("jit", [False, True], ids=["nojit", "jit"])
+
+
+def maybe_jit(f, jit):
+    return jax.jit(f) if jit else f
+
+
+@JIT
+def test_discounted_returns_by_hand(jit):
+    # r = [1, 2, 3], gamma 0.5, an episode end after step 1 (discount 0 there), bootstrap 10.
+    r = jnp.array([1.0, 2.0, 3.0])
+    d = jnp.array([0.5, 0.0, 0.5])
+    g = maybe_jit(losses.discounted_returns, jit)(r, d, jnp.float32(10.0))
+    # G2 = 3 + 0.5*10 = 8; G1 = 2 + 0*8 = 2; G0 = 1 + 0.5*2 = 2
+    np.testing.assert_allclose(g, [2.0, 2.0, 8.0], rtol=1e-6)
+
+
+@JIT
+def test_gae_by_hand_with_truncation_and_termination(jit):
+    # Three steps. Step 0 continues; step 1 is truncated (bootstrap from final obs value, but
+    # advantages stop there); step 2 terminates (no bootstrap).
+    r = jnp.array([1.0, 1.0, 1.0])
+    v_tm1 = jnp.array([0.5, 0.4, 0.3])
+    v_t = jnp.array([0.4, 2.0, 9.0])  # V(next obs); 2.0 is V(final obs) of the truncated step
+    gamma, lam = 0.9, 0.8
+    disc = gamma * jnp.array([1.0, 1.0, 0.0])
+    cont = jnp.array([1.0, 0.0, 0.0])
+    adv, target = maybe_jit(losses.gae_advantages, jit)(r, v_tm1, v_t, disc, cont, lam)
+    d2 = 1.0 - 0.3  # terminated: no bootstrap
+    d1 = 1.0 + 0.9 * 2.0 - 0.4  # truncated: bootstrap from V(final obs) = 2.0
+    d0 = 1.0 + 0.9 * 0.4 - 0.5
+    a2, a1 = d2, d1  # the truncated step's advantage does not see step 2 (another episode)
+    a0 = d0 + 0.9 * 0.8 * a1
+    np.testing.assert_allclose(adv, [a0, a1, a2], rtol=1e-6)
+    np.testing.assert_allclose(target, [a0 + 0.5, a1 + 0.4, a2 + 0.3], rtol=1e-6)
+
+
+@JIT
+def test_gae_with_lambda_one_is_the_n_step_return(jit):
+    r = jnp.array([1.0, 2.0, 3.0])
+    v_tm1 = jnp.zeros(3)
+    v_t = jnp.array([0.0, 0.0, 5.0])
+    disc = jnp.full(3, 0.5)
+    adv, _ = maybe_jit(losses.gae_advantages, jit)(r, v_tm1, v_t, disc, jnp.ones(3), 1.0)
+    # n-step returns bootstrapped from V(s_3) = 5: G2 = 3 + 2.5 = 5.5, G1 = 2 + 2.75, G0 = 1 + ..
+    np.testing.assert_allclose(adv, [1 + 0.5 * 4.75, 4.75, 5.5], rtol=1e-6)
+
+
+@JIT
+def test_policy_gradient_and_value_losses_by_hand(jit):
+    logp = jnp.array([-1.0, -2.0])
+    adv = jnp.array([3.0, -1.0])
+    mask = jnp.array([1.0, 0.0])
+    pg = maybe_jit(losses.policy_gradient_loss, jit)(logp, adv)
+    assert float(pg) == pytest.approx(-((-1.0 * 3.0) + (-2.0 * -1.0)) / 2)  # = 0.5
+    assert float(losses.policy_gradient_loss(logp, adv, mask)) == pytest.approx(3.0)
+    vl = maybe_jit(losses.value_loss, jit)(jnp.array([1.0, 2.0]), jnp.array([0.0, 4.0]))
+    assert float(vl) == pytest.approx(0.5 * (1.0 + 4.0) / 2)  # 1.25
+    # No gradient flows into the advantages or targets.
+    g = jax.grad(lambda a: losses.policy_gradient_loss(logp, a))(adv)
+    np.testing.assert_array_equal(g, 0.0)
+
+
+@JIT
+def test_ppo_clip_loss_by_hand(jit):
+    ratio = jnp.array([1.5, 0.5, 1.1])
+    adv = jnp.array([1.0, 1.0, -2.0])
+    loss = maybe_jit(losses.ppo_clip_loss, jit)(ratio, adv, 0.2)
+    # min(1.5, 1.2) = 1.2; min(0.5, 0.8) = 0.5; min(-2.2, -2.2) = -2.2 -> -(1.2+0.5-2.2)/3
+    assert float(loss) == pytest.approx(-(1.2 + 0.5 - 2.2) / 3)
+
+
+@JIT
+def test_q_learning_targets_by_hand(jit):
+    q_t = jnp.array([[1.0, 3.0], [2.0, 0.5]])
+    r = jnp.array([1.0, -1.0])
+    disc = jnp.array([0.9, 0.0])  # the second transition terminated
+    t = maybe_jit(losses.q_learning_target, jit)(r, disc, q_t)
+    np.testing.assert_allclose(t, [1.0 + 0.9 * 3.0, -1.0])
+    q_online = jnp.array([[5.0, 0.0], [0.0, 5.0]])  # picks action 0 then 1
+    t2 = losses.double_q_learning_target(r, jnp.array([0.9, 0.9]), q_t, q_online)
+    np.testing.assert_allclose(t2, [1.0 + 0.9 * 1.0, -1.0 + 0.9 * 0.5])
+    err = losses.td_error(jnp.array([[1.0, 2.0]]), jnp.array([1]), jnp.array([3.5]))
+    np.testing.assert_allclose(err, [1.5])
+
+
+def test_huber_by_hand():
+    x = jnp.array([0.5, -2.0, 3.0])
+    np.testing.assert_allclose(losses.huber(x, 1.0), [0.125, 1.5, 2.5])
+
+
+def test_polyak_by_hand():
+    out = losses.polyak({"w": jnp.array([0.0, 10.0])}, {"w": jnp.array([1.0, 0.0])}, 0.1)
+    np.testing.assert_allclose(out["w"], [0.1, 9.0])
+
+
+def test_normalize_ignores_masked_entries():
+    x = jnp.array([1.0, 3.0, 100.0])
+    out = losses.normalize(x, jnp.array([1.0, 1.0, 0.0]))
+    np.testing.assert_allclose(out[:2], [-1.0, 1.0], rtol=1e-5)
+
+
+def test_categorical_by_hand():
+    d = Categorical(jnp.log(jnp.array([0.25, 0.75])))
+    assert float(d.log_prob(jnp.int32(1))) == pytest.approx(np.log(0.75))
+    assert float(d.entropy()) == pytest.approx(-(0.25 * np.log(0.25) + 0.75 * np.log(0.75)))
+    assert int(d.mode()) == 1
+    samples = jax.vmap(d.sample)(jax.random.split(jax.random.key(0), 20000))
+    assert abs(float(samples.mean()) - 0.75) < 0.02
+
+
+def test_gaussian_by_hand():
+    d = DiagGaussian(jnp.array([0.0, 1.0]), jnp.log(jnp.array([1.0, 2.0])))
+    x = jnp.array([1.0, 1.0])
+    expected = (-0.5 * 1.0 - 0.5 * np.log(2 * np.pi)) + (-np.log(2.0) - 0.5 * np.log(2 * np.pi))
+    assert float(d.log_prob(x)) == pytest.approx(expected, rel=1e-6)
+    h = 0.5 * np.log(2 * np.pi * np.e * 1.0) + 0.5 * np.log(2 * np.pi * np.e * 4.0)
+    assert float(d.entropy()) == pytest.approx(h, rel=1e-6)
+    s = jax.vmap(d.sample)(jax.random.split(jax.random.key(0), 20000))
+    np.testing.assert_allclose(s.std(0), [1.0, 2.0], rtol=0.03)
