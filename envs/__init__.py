@@ -15,6 +15,9 @@ import dataclasses
 from collections.abc import Callable
 
 from envs.core import Box, Discrete, Env, EnvParams, EnvState, Space
+from jaxrl._platform import avoid_cpu_deadlock as _avoid_cpu_deadlock
+
+_avoid_cpu_deadlock()
 
 _REGISTRY: dict[str, Callable[[], Env]] = {}
 

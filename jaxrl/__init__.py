@@ -9,12 +9,9 @@ training loop drives them all in jitted chunks.
     >>> trainer = jaxrl.loop.make_train(algo, num_seeds=4, updates_per_chunk=25)
 """
 
-import jax as _jax
+from jaxrl._platform import avoid_cpu_deadlock as _avoid_cpu_deadlock
 
-# jax 0.10's CPU client can deadlock with asynchronous dispatch on long nested scans (seen here:
-# about 1 run in 3 of a PPO chunk hung in device_get, all threads asleep). Synchronous dispatch
-# on the CPU costs nothing measurable for jitted chunks and never hung; GPUs are unaffected.
-_jax.config.update("jax_cpu_enable_async_dispatch", False)
+_avoid_cpu_deadlock()
 
 from jaxrl import agents, distributions, evaluate, losses, loop, networks, rollout  # noqa: F401
 from jaxrl.agents import a2c, ppo, reinforce  # noqa: F401

@@ -1,0 +1,28 @@
+"""The benchmark scripts' --quick modes run, so the scripts never rot."""
+
+import os
+import sys
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(__file__)), "benchmarks"))
+
+
+def test_a3c_vs_a2c_quick():
+    import a3c_vs_a2c
+
+    results = a3c_vs_a2c.main(["--quick", "--envs", "CartPole-v1"])
+    runs = {r["algo"]: r for r in results["runs"]}
+    assert set(runs) == {"a3c", "a2c"}
+    assert runs["a3c"]["steps_per_s"] > 0 and runs["a2c"]["steps_per_s"] > 0
+    # K=4 actors pulling after their own push: mean staleness K-1 = 3; A2C has none.
+    assert 2.0 <= runs["a3c"]["staleness_mean"] <= 4.0
+    assert runs["a2c"]["staleness_mean"] == 0.0
+
+
+def test_env_throughput_quick():
+    import env_throughput
+
+    results = env_throughput.main(["--quick", "--envs", "CartPole-v1,Pendulum-v1"])
+    rows = results["rows"]
+    assert {r["env"] for r in rows} == {"CartPole-v1", "Pendulum-v1"}
+    assert all(r["ours"]["steps_per_s"] > 0 for r in rows)
+    assert rows[0]["gymnasium_single"]["steps_per_s"] > 0  # gymnasium is a dependency
