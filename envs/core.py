@@ -20,6 +20,7 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 Array = jax.Array
@@ -64,7 +65,11 @@ class Discrete(Space):
 class Box(Space):
     """A box in R^shape with (possibly infinite) bounds."""
 
-    def __init__(self, low, high, shape: tuple[int, ...] | None = None, dtype=jnp.float32):
+    def __init__(self, low, high, shape: tuple[int, ...] | None = None, dtype=jnp.float32,
+                 bounded: bool | None = None):
+        """`bounded=True` promises finite bounds (so `sample` draws one uniform even when the
+        bounds are traced); None infers it from concrete bounds."""
+        self.bounded = bounded
         low = jnp.asarray(low, dtype=dtype)
         high = jnp.asarray(high, dtype=dtype)
         if shape is None:
@@ -76,6 +81,15 @@ class Box(Space):
 
     def sample(self, key: PRNGKey) -> Array:
         # Unbounded dimensions are sampled from a unit normal, as gymnasium does.
+        bounded_everywhere = self.bounded
+        if bounded_everywhere is None:
+            try:
+                bounded_everywhere = bool(np.all(np.isfinite(np.asarray(self.low)))
+                                          and np.all(np.isfinite(np.asarray(self.high))))
+            except jax.errors.TracerArrayConversionError:  # traced bounds of unknown kind
+                bounded_everywhere = False
+        if bounded_everywhere:  # one uniform draw: the common case, and the cheap one
+            return jax.random.uniform(key, self.shape, self.dtype, self.low, self.high)
         low = jnp.where(jnp.isfinite(self.low), self.low, -1.0)
         high = jnp.where(jnp.isfinite(self.high), self.high, 1.0)
         k1, k2 = jax.random.split(key)

@@ -23,7 +23,8 @@ class AcrobotParams(EnvParams):
     link_moi: float = 1.0
     max_vel_1: float = 4 * math.pi
     max_vel_2: float = 9 * math.pi
-    torque_noise_max: float = 0.0
+    # Static (not vmappable): with no noise, no random draw is made at all.
+    torque_noise_max: float = struct.field(pytree_node=False, default=0.0)
     max_steps_in_episode: int = 500
 
 
@@ -92,10 +93,11 @@ class Acrobot(Env):
         return self.get_obs(state), state
 
     def step_env(self, key, state, action, params):
-        torque = jnp.array([-1.0, 0.0, 1.0])[action]
-        torque = torque + jax.random.uniform(
-            key, (), minval=-params.torque_noise_max, maxval=params.torque_noise_max
-        )
+        torque = (action - 1).astype(jnp.float32)  # AVAIL_TORQUE = [-1, 0, +1]
+        if params.torque_noise_max > 0:
+            torque = torque + jax.random.uniform(
+                key, (), minval=-params.torque_noise_max, maxval=params.torque_noise_max
+            )
         s = jnp.stack([state.theta1, state.theta2, state.dtheta1, state.dtheta2])
         ns = rk4_step(s, torque, params.dt, params)
         state = state.replace(

@@ -120,4 +120,4 @@ class MountainCarContinuous(Env):
         return Box(low, high, (2,))
 
     def action_space(self, params):
-        return Box(params.min_action, params.max_action, (1,))
+        return Box(params.min_action, params.max_action, (1,), bounded=True)

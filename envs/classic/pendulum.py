@@ -69,4 +69,4 @@ class Pendulum(Env):
         return Box(-high, high, (3,))
 
     def action_space(self, params):
-        return Box(-params.max_torque, params.max_torque, (1,))
+        return Box(-params.max_torque, params.max_torque, (1,), bounded=True)
