@@ -30,7 +30,7 @@ def test_one_actor_performs_exactly_the_updates_of_a2c(optimizer):
     s3, _ = _run(algo, algo.init(key), 20)
     s2, _ = _run(ref, ref.init(a3c.actor_keys(key, 1)[0]), 20)
     for x, y in zip(jax.tree.leaves(s3.params), jax.tree.leaves(s2.params), strict=True):
-        np.testing.assert_allclose(x, y, rtol=1e-6, atol=1e-7)
+        np.testing.assert_array_equal(x, y)  # bit for bit
     assert not np.allclose(jax.tree.leaves(s3.params)[0],
                            jax.tree.leaves(algo.init(key).params)[0])  # it did learn
 
@@ -71,3 +71,11 @@ def test_same_seed_same_result_and_actors_differ():
                                                  else y))
     w = jax.tree.leaves(a.local_params)[0]
     assert not np.allclose(w[0], w[1])  # the copies are pulled at different times
+
+
+def test_continuous_actions_give_finite_updates():
+    env, params = envs.make("Pendulum-v1")
+    algo = a3c.make(env, params, a3c.A3CConfig(num_actors=3, envs_per_actor=2, t_max=4))
+    state, history = _run(algo, algo.init(jax.random.key(1)), 5)
+    assert all(np.isfinite(float(m["loss"])) for m in history)
+    assert np.all(np.isfinite(jax.tree.leaves(state.params)[0]))

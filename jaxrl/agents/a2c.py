@@ -56,6 +56,15 @@ class A2CState:
     updates: jax.Array
 
 
+def init_state(ac: ActorCritic, vec_env: VecEnv, tx, config, key, hp=None) -> A2CState:
+    """The initial state of an on-policy actor-critic agent (A2C, PPO, REINFORCE)."""
+    hp = hyperparams(config) if hp is None else hp
+    k_net, k_env, key = jax.random.split(key, 3)
+    params = ac.init(k_net)
+    obs, env_state = vec_env.reset(k_env)
+    return A2CState(params, tx(hp).init(params), EnvCarry(env_state, obs), key, hp, jnp.int32(0))
+
+
 def advantages(ac: ActorCritic, params, traj: Transition, hp):
     """GAE advantages and value targets of a trajectory [T, N] under the current value net."""
     value_tm1 = ac.values(params, traj.obs)
@@ -86,18 +95,7 @@ def make(env, env_params, config: A2CConfig = A2CConfig(), total_steps: int | No
         return make_optimizer(config.optimizer, hp["max_grad_norm"])
 
     def init(key, hp=None):
-        hp = hyperparams(config) if hp is None else hp
-        k_net, k_env, key = jax.random.split(key, 3)
-        params = ac.init(k_net)
-        obs, env_state = vec_env.reset(k_env)
-        return A2CState(
-            params=params,
-            opt_state=tx(hp).init(params),
-            env=EnvCarry(env_state, obs),
-            key=key,
-            hp=hp,
-            updates=jnp.int32(0),
-        )
+        return init_state(ac, vec_env, tx, config, key, hp)
 
     def update(state: A2CState):
         key, k_roll = jax.random.split(state.key)

@@ -140,9 +140,15 @@ def make(env, env_params, config: A3CConfig = A3CConfig(), total_steps: int | No
 
     def update(state: A3CState):
         hp = state.hp
-        grads, env_carry, keys, metrics = jax.vmap(actor_gradient, in_axes=(0, 0, 0, None))(
-            state.local_params, state.env, state.actor_keys, hp
-        )
+        if K == 1:  # no batch axis at all: then K = 1 is A2C bit for bit, not just to rounding
+            first = lambda tree: jax.tree.map(lambda x: x[0], tree)  # noqa: E731
+            out = actor_gradient(first(state.local_params), first(state.env),
+                                 state.actor_keys[0], hp)
+            grads, env_carry, keys, metrics = jax.tree.map(lambda x: x[None], out)
+        else:
+            grads, env_carry, keys, metrics = jax.vmap(
+                actor_gradient, in_axes=(0, 0, 0, None)
+            )(state.local_params, state.env, state.actor_keys, hp)
         key, k_order = jax.random.split(state.key)
         order = jax.random.permutation(k_order, K)
 

@@ -14,7 +14,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxrl import losses
-from jaxrl.agents.a2c import A2CState, advantages
+from jaxrl.agents.a2c import advantages, init_state
 from jaxrl.agents.common import (
     ActorCritic,
     Algorithm,
@@ -22,10 +22,9 @@ from jaxrl.agents.common import (
     learning_rate,
     num_updates_for,
     field,
-    hyperparams,
     make_optimizer,
 )
-from jaxrl.rollout import EnvCarry, VecEnv, episode_metrics, rollout
+from jaxrl.rollout import VecEnv, episode_metrics, rollout
 
 
 @dataclasses.dataclass(frozen=True)
@@ -75,12 +74,7 @@ def make(env, env_params, config: PPOConfig = PPOConfig(), total_steps: int | No
         return make_optimizer("adam", hp["max_grad_norm"])
 
     def init(key, hp=None):
-        hp = hyperparams(config) if hp is None else hp
-        k_net, k_env, key = jax.random.split(key, 3)
-        params = ac.init(k_net)
-        obs, env_state = vec_env.reset(k_env)
-        return A2CState(params, tx(hp).init(params), EnvCarry(env_state, obs), key, hp,
-                        jnp.int32(0))
+        return init_state(ac, vec_env, tx, config, key, hp)
 
     def update(state):
         key, k_roll, k_perm = jax.random.split(state.key, 3)

@@ -17,18 +17,17 @@ import jax
 import jax.numpy as jnp
 
 from jaxrl import losses
-from jaxrl.agents.a2c import A2CState
+from jaxrl.agents.a2c import init_state
 from jaxrl.agents.common import (
     ActorCritic,
     Algorithm,
     apply_gradients,
     field,
-    hyperparams,
     learning_rate,
     make_optimizer,
     num_updates_for,
 )
-from jaxrl.rollout import EnvCarry, Transition, VecEnv, episode_metrics, rollout
+from jaxrl.rollout import Transition, VecEnv, episode_metrics, rollout
 
 BASELINES = ("value", "mean", "none")
 
@@ -98,12 +97,7 @@ def make(env, env_params, config: ReinforceConfig = ReinforceConfig(),
         return make_optimizer("adam", hp["max_grad_norm"])
 
     def init(key, hp=None):
-        hp = hyperparams(config) if hp is None else hp
-        k_net, k_env, key = jax.random.split(key, 3)
-        params = ac.init(k_net)
-        obs, env_state = vec_env.reset(k_env)
-        return A2CState(params, tx(hp).init(params), EnvCarry(env_state, obs), key, hp,
-                        jnp.int32(0))
+        return init_state(ac, vec_env, tx, config, key, hp)
 
     def update(state):
         key, k_roll = jax.random.split(state.key)
