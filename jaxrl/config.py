@@ -64,6 +64,8 @@ class RunConfig:
     seed: int = 0
     chunk_updates: int = 0  # updates per jitted chunk; 0 = about 20 chunks per run
     eval_episodes: int = 32
+    checkpoint_every: int = 5  # chunks between checkpoints (and always after the last chunk)
+    keep_checkpoints: int = 3
     out: str | None = None
 
 
@@ -92,13 +94,14 @@ def validate(run: RunConfig, algo_cfg) -> None:
     """Raise ConfigError (one line) for anything that cannot run."""
     algo_module(run.algo)
     env, env_params = make_env(run)
-    for name in ("num_seeds", "eval_episodes"):
+    for name in ("num_seeds", "eval_episodes", "keep_checkpoints"):
         if getattr(run, name) <= 0:
             raise ConfigError(f"--{name.replace('_', '-')} must be positive, got {getattr(run, name)}")
     if run.total_steps is not None and run.total_steps <= 0:
         raise ConfigError(f"--total-steps must be positive, got {run.total_steps}")
-    if run.chunk_updates < 0:
-        raise ConfigError(f"--chunk-updates must be >= 0, got {run.chunk_updates}")
+    for name in ("chunk_updates", "checkpoint_every"):
+        if getattr(run, name) < 0:
+            raise ConfigError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(run, name)}")
     space = env.action_space(env_params)
     kind = "discrete" if isinstance(space, Discrete) else "continuous"
     if isinstance(space, Box) and len(space.shape) != 1:

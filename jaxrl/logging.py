@@ -41,6 +41,23 @@ class CSVLogger:
             self._file.close()
 
 
+def truncate_metrics(path: str, num_chunks: int) -> None:
+    """Keep only the rows of the first `num_chunks` chunks (atomically): used on resume."""
+    if not os.path.exists(path):
+        return
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    if not rows:
+        return
+    kept = [rows[0]] + [r for r in rows[1:] if r and int(r[0]) < num_chunks]
+    if num_chunks == 0:
+        kept = []
+    tmp = path + ".tmp"
+    with open(tmp, "w", newline="") as f:
+        csv.writer(f).writerows(kept)
+    os.replace(tmp, path)
+
+
 def read_metrics(path: str) -> dict[str, np.ndarray]:
     """metrics.csv -> {column: array [chunks, seeds]}."""
     with open(path, newline="") as f:

@@ -43,6 +43,9 @@ RUN_FLAGS = {
     "seed": (int, "base random seed; seed i of a run uses fold_in(seed, i)"),
     "chunk_updates": (int, "updates per jitted chunk between host logging (0: ~20 chunks)"),
     "eval_episodes": (int, "greedy evaluation episodes per seed at the end"),
+    "checkpoint_every": (int, "chunks between checkpoints of the full training state "
+                              "(one is always written after the last chunk; 0: only then)"),
+    "keep_checkpoints": (int, "how many of the newest checkpoints to keep"),
     "out": (str, "run folder (default runs/<env>_<algo>_<time>)"),
 }
 
@@ -89,6 +92,8 @@ def build_parser(algo: str) -> argparse.ArgumentParser:
                      help="override an env param, e.g. --env-param gravity=9.81 (repeatable)")
     run.add_argument("--config", help="JSON file of a run (e.g. a run folder's config.json); "
                      "flags override its values")
+    run.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR from its "
+                     "last checkpoint to its original budget (no other flags but --quiet)")
     run.add_argument("--quiet", action="store_true", help="no progress bar, only the summary")
     run.add_argument("--list-envs", action="store_true", help="print the env ids and exit")
     hp = p.add_argument_group(f"{algo} hyper-parameters")
@@ -110,8 +115,18 @@ def parse_args(argv: list[str]) -> tuple[RunConfig, object, dict]:
     pre = argparse.ArgumentParser(add_help=False, argument_default=argparse.SUPPRESS)
     pre.add_argument("--algo")
     pre.add_argument("--config")
+    pre.add_argument("--resume")
     known, _ = pre.parse_known_args(argv)
     file_values: dict = {}
+    resume = getattr(known, "resume", None)
+    if resume:
+        others = [a for a in argv if a.startswith("--") and a not in ("--resume", "--quiet")
+                  and not a.startswith("--resume=")]
+        if others:
+            raise ConfigError(f"--resume takes no other flags than --quiet, got {others[0]}")
+        if not os.path.isfile(os.path.join(resume, "config.json")):
+            raise ConfigError(f"--resume {resume}: no config.json there, so no run to resume")
+        known.config = os.path.join(resume, "config.json")
     if getattr(known, "config", None):
         try:
             with open(known.config) as f:
@@ -163,7 +178,10 @@ def parse_args(argv: list[str]) -> tuple[RunConfig, object, dict]:
             raise ConfigError(f"{algo} hyper-parameter {k} must be {type(default).__name__}, "
                               f"got {v!r}")
     algo_cfg = cfg_cls(**cfg_values)
-    extra = {"quiet": args.get("quiet", False), "list_envs": args.get("list_envs", False)}
+    extra = {"quiet": args.get("quiet", False), "list_envs": args.get("list_envs", False),
+             "resume": resume}
+    if resume:
+        run.out = resume
     return run, algo_cfg, extra
 
 
@@ -188,16 +206,53 @@ def prepare_out_dir(run: RunConfig) -> str:
     return out
 
 
-def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = None) -> dict:
+class TrainingDiverged(RuntimeError):
+    """A non-finite metric or parameter; the message names the chunk and what went bad."""
+
+
+def non_finite_guard(algo, ckpt_dir):
+    """A chunk callback that stops the run at the first non-finite metric or parameter."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from jaxrl import checkpoint
+
+    all_finite = jax.jit(lambda p: jnp.all(jnp.stack(
+        [jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(p)])))
+
+    def check(info, states):
+        bad = None
+        for name, value in sorted(info.metrics.items()):
+            if name in ("episode_return", "episode_length"):
+                continue  # NaN there only means no episode ended in the chunk
+            v = np.asarray(value, np.float64)
+            if not np.all(np.isfinite(v)):
+                bad = f"metric {name} is {v[~np.isfinite(v)][0]} (seed {int(np.argmax(~np.isfinite(v)))})"
+                break
+        if bad is None and not bool(all_finite(jax.vmap(algo.policy_params)(states))):
+            bad = "the parameters are not finite"
+        if bad:
+            saved = checkpoint.list_checkpoints(ckpt_dir) if ckpt_dir else []
+            last = f"; the last good checkpoint is {saved[-1]}" if saved else ""
+            raise TrainingDiverged(f"chunk {info.index}: {bad}; training stopped{last}")
+
+    return check
+
+
+def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = None,
+          resume: bool = False) -> dict:
     """Train `run.num_seeds` seeds, evaluate greedily, write the run folder if `out_dir`.
+
+    With `resume`, continue from the newest checkpoint in `out_dir/checkpoints` (if any).
 
     Returns a summary dict (also written as summary.json) with the final states under "states".
     """
     import jax
     import numpy as np
 
-    from jaxrl import evaluate, loop, plots
-    from jaxrl.logging import CSVLogger, Progress, read_metrics
+    from jaxrl import checkpoint, evaluate, loop, plots
+    from jaxrl.logging import CSVLogger, Progress, read_metrics, truncate_metrics
 
     env, env_params = make_env(run)
     algo = algo_module(run.algo).make(env, env_params, algo_cfg, total_steps=run.total_steps)
@@ -214,16 +269,34 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
 
     t0 = time.perf_counter()
     states = trainer.init(jax.random.key(run.seed))
+    start_chunk = 0
+    ckpt_dir = os.path.join(out_dir, "checkpoints") if out_dir else None
+    if resume and ckpt_dir and checkpoint.list_checkpoints(ckpt_dir):
+        latest = checkpoint.list_checkpoints(ckpt_dir)[-1]
+        states = checkpoint.restore(latest, states)
+        start_chunk = checkpoint.chunk_of(latest) + 1
+        if not quiet:
+            print(f"resuming from {latest} (chunk {start_chunk} of {num_chunks})", flush=True)
+    if out_dir:  # rows written after the checkpoint (a crash) are replayed, not duplicated
+        truncate_metrics(os.path.join(out_dir, "metrics.csv"), start_chunk)
     compile_s = trainer.compile(states)
     t_run = time.perf_counter()
-    callbacks = []
+    callbacks = [non_finite_guard(algo, ckpt_dir)]  # first: nothing bad is logged or saved
     csv_logger = CSVLogger(os.path.join(out_dir, "metrics.csv")) if out_dir else None
     if csv_logger:
         callbacks.append(csv_logger)
+        every = run.checkpoint_every
+
+        def save_checkpoint(info, states):
+            if info.index == info.num_chunks - 1 or (every and (info.index + 1) % every == 0):
+                checkpoint.save(ckpt_dir, info.index, states, keep=run.keep_checkpoints)
+
+        callbacks.append(save_checkpoint)
     progress = Progress(steps_per_seed, run.num_seeds, quiet, desc=f"{run.algo} {run.env}")
     callbacks.append(progress)
     try:
-        states, history = loop.run(trainer, states, num_chunks, callbacks, start_time=t0)
+        states, history = loop.run(trainer, states, num_chunks, callbacks,
+                                   start_chunk=start_chunk, start_time=t0)
         jax.block_until_ready(states)
     finally:
         progress.close()
@@ -244,7 +317,9 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
         "env_steps_per_seed": steps_per_seed,
         "train_seconds": round(train_s, 3),
         "compile_seconds": round(compile_s, 3),
-        "steps_per_second": round(steps_per_seed * run.num_seeds / max(run_s, 1e-9)),
+        "steps_per_second": round((num_chunks - start_chunk) * trainer.steps_per_chunk
+                                  * run.num_seeds / max(run_s, 1e-9)),
+        "resumed_at_chunk": start_chunk,
         "compiles": trainer.traces,
         "eval_episodes_per_seed": run.eval_episodes,
         "eval_return_mean": float(returns.mean()),
@@ -292,16 +367,22 @@ def main(argv: list[str] | None = None) -> int:
             print("\n".join(envs.list_envs()))
             return 0
         validate(run, algo_cfg)
-        out_dir = prepare_out_dir(run)
+        out_dir = run.out if extra["resume"] else prepare_out_dir(run)
     except ConfigError as e:
         print(f"jaxrl.train: error: {e}", file=sys.stderr)
         return 2
-    os.makedirs(out_dir, exist_ok=True)
-    tmp = os.path.join(out_dir, "config.json.tmp")
-    with open(tmp, "w") as f:
-        json.dump(resolved_config(run, algo_cfg), f, indent=2)
-    os.replace(tmp, os.path.join(out_dir, "config.json"))
-    summary = train(run, algo_cfg, quiet=extra["quiet"], out_dir=out_dir)
+    if not extra["resume"]:
+        os.makedirs(out_dir, exist_ok=True)
+        tmp = os.path.join(out_dir, "config.json.tmp")
+        with open(tmp, "w") as f:
+            json.dump(resolved_config(run, algo_cfg), f, indent=2)
+        os.replace(tmp, os.path.join(out_dir, "config.json"))
+    try:
+        summary = train(run, algo_cfg, quiet=extra["quiet"], out_dir=out_dir,
+                        resume=bool(extra["resume"]))
+    except TrainingDiverged as e:
+        print(f"jaxrl.train: error: {e}", file=sys.stderr)
+        return 1
     report(summary, out_dir)
     return 0
 

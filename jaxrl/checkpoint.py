@@ -1,0 +1,83 @@
+"""Checkpoints of the full training state (params, optimizer state, target nets, replay buffer,
+env states, RNG keys, counters): atomic writes, the last k kept, exact restore.
+
+A checkpoint is one file `ckpt_<chunk>.msgpack` in `<run>/checkpoints/`, written to a temporary
+name, flushed and fsynced, then renamed — so a crash mid-write leaves the previous checkpoint as
+the latest loadable one and never a half-written file under a checkpoint's name. PRNG keys are
+stored as their raw key data and rebuilt on restore, so a resumed run continues bit for bit.
+
+Deviation from the design's "orbax": flax's msgpack serialisation of the state pytree plus an
+atomic rename does all this in a few lines with no background threads; orbax's async writer
+brings more machinery than one process on one host needs. Sharded multi-host checkpoints are the
+scale-out issue's business.
+"""
+
+from __future__ import annotations
+
+import glob
+import os
+import re
+
+import jax
+import numpy as np
+from flax import serialization
+
+_NAME = re.compile(r"ckpt_(\d+)\.msgpack$")
+
+
+def _to_host(tree):
+    """Typed PRNG keys -> their key data; everything -> numpy."""
+    def leaf(x):
+        if isinstance(x, jax.Array) and jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key):
+            return np.asarray(jax.random.key_data(x))
+        return np.asarray(x)
+
+    return jax.tree.map(leaf, tree)
+
+
+def save(directory: str, chunk: int, states, keep: int = 3) -> str:
+    """Write `states` as the checkpoint after `chunk` (0-based); keep the newest `keep`."""
+    os.makedirs(directory, exist_ok=True)
+    path = os.path.join(directory, f"ckpt_{chunk:07d}.msgpack")
+    tmp = path + ".tmp"
+    data = serialization.msgpack_serialize(serialization.to_state_dict(_to_host(states)))
+    with open(tmp, "wb") as f:
+        if os.environ.get("JAXRL_CRASH_IN_CHECKPOINT") == str(chunk):  # fault injection (tests)
+            f.write(data[: len(data) // 2])
+            f.flush()
+            os._exit(3)  # die mid-write, as a killed process would
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    for old in list_checkpoints(directory)[:-keep]:
+        os.remove(old)
+    return path
+
+
+def list_checkpoints(directory: str) -> list[str]:
+    """Complete checkpoint files, oldest first (temporary files are ignored)."""
+    paths = [p for p in glob.glob(os.path.join(directory, "ckpt_*.msgpack")) if _NAME.search(p)]
+    return sorted(paths, key=lambda p: int(_NAME.search(p).group(1)))
+
+
+def chunk_of(path: str) -> int:
+    return int(_NAME.search(path).group(1))
+
+
+def restore(path: str, template):
+    """Load a checkpoint into the structure (and key types) of `template`."""
+    with open(path, "rb") as f:
+        raw = serialization.msgpack_restore(f.read())
+    host_template = _to_host(template)
+    loaded = serialization.from_state_dict(host_template, raw)
+
+    def leaf(t, x):
+        if isinstance(t, jax.Array) and jax.dtypes.issubdtype(t.dtype, jax.dtypes.prng_key):
+            return jax.random.wrap_key_data(jax.numpy.asarray(x), impl=jax.random.key_impl(t))
+        if np.shape(x) != np.shape(t):
+            raise ValueError(f"checkpoint {path} does not match this run's state "
+                             f"(shape {np.shape(x)} where {np.shape(t)} was expected)")
+        return jax.numpy.asarray(x, dtype=t.dtype)
+
+    return jax.tree.map(leaf, template, loaded)
