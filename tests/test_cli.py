@@ -79,6 +79,14 @@ BAD = [
     ["--unknown-flag", "1"],
     ["--algo", "reinforce", "--baseline", "median"],
     ["--eval-episodes", "0"],
+    ["--checkpoint-every", "-1"],
+    ["--keep-checkpoints", "0"],
+    ["--resume", "/nonexistent/run"],
+    ["--algo", "dqn", "--env", "Pendulum-v1"],  # discrete-only algorithm, continuous env
+    ["--algo", "ddpg", "--env", "CartPole-v1"],  # continuous-only algorithm, discrete env
+    ["--algo", "dqn", "--batch-size", "100000"],  # larger than the buffer
+    ["--algo", "a3c", "--pull-timing", "sometimes"],
+    ["--algo", "ddpg", "--env", "Pendulum-v1", "--noise", "pink"],
 ]
 
 
