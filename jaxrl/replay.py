@@ -50,3 +50,15 @@ def sample(state: ReplayState, key, batch_size: int):
     idx = jax.random.randint(key, (batch_size,), 0, jnp.maximum(state.size, 1))
     # The filled slots are 0..size-1 until the buffer wraps, then all of them.
     return jax.tree.map(lambda buf: buf[idx], state.data)
+
+
+def transition_item(obs, action):
+    """The example item of a transition buffer (one transition, no batch axis)."""
+    return {"obs": obs, "action": action, "reward": jnp.float32(0.0),
+            "terminated": jnp.float32(0.0), "next_obs": obs}
+
+
+def transitions(traj):
+    """The items of a one-step `rollout` Transition [1, N, ...]: N transitions to `add`."""
+    return {"obs": traj.obs[0], "action": traj.action[0], "reward": traj.reward[0],
+            "terminated": traj.terminated[0].astype(jnp.float32), "next_obs": traj.next_obs[0]}

@@ -102,10 +102,7 @@ def make(env, env_params, config: DDPGConfig = DDPGConfig(), total_steps: int | 
         obs, env_state = vec_env.reset(k_env)
         a_params = actor.init(k_a, obs[0])
         c_params = critic.init(k_c, obs[0], jnp.zeros(vec_env.action_dim))
-        example = {
-            "obs": obs[0], "action": jnp.zeros(vec_env.action_dim), "reward": jnp.float32(0.0),
-            "terminated": jnp.float32(0.0), "next_obs": obs[0],
-        }
+        example = replay.transition_item(obs[0], jnp.zeros(vec_env.action_dim))
         return DDPGState(
             a_params, c_params, a_params, c_params, tx(hp).init(a_params), tx(hp).init(c_params),
             replay.init(example, config.buffer_size), EnvCarry(env_state, obs),
@@ -154,10 +151,7 @@ def make(env, env_params, config: DDPGConfig = DDPGConfig(), total_steps: int | 
             return a, jnp.zeros(obs.shape[0])
 
         env_carry, traj = rollout(vec_env, policy, state.env, k_roll, 1)
-        items = {
-            "obs": traj.obs[0], "action": traj.action[0], "reward": traj.reward[0],
-            "terminated": traj.terminated[0].astype(jnp.float32), "next_obs": traj.next_obs[0],
-        }
+        items = replay.transitions(traj)
         # OU noise restarts with each episode.
         done = (traj.terminated[0] | traj.truncated[0])[:, None]
         state = state.replace(buffer=replay.add(state.buffer, items), env=env_carry, key=key,

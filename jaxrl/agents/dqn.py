@@ -109,10 +109,7 @@ def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | No
         k_net, k_env, key = jax.random.split(key, 3)
         obs, env_state = vec_env.reset(k_env)
         params = q_net.init(k_net, obs[0])
-        example = {
-            "obs": obs[0], "action": jnp.int32(0), "reward": jnp.float32(0.0),
-            "terminated": jnp.float32(0.0), "next_obs": obs[0],
-        }
+        example = replay.transition_item(obs[0], jnp.int32(0))
         return DQNState(params, params, tx(hp).init(params),
                         replay.init(example, config.buffer_size), EnvCarry(env_state, obs), key,
                         hp, jnp.int32(0))
@@ -134,10 +131,7 @@ def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | No
         policy = lambda k, obs: (  # noqa: E731
             act(state.params, obs, k, greedy=False, eps=eps), jnp.zeros(obs.shape[0]))
         env_carry, traj = rollout(vec_env, policy, state.env, k_roll, 1)
-        items = {
-            "obs": traj.obs[0], "action": traj.action[0], "reward": traj.reward[0],
-            "terminated": traj.terminated[0].astype(jnp.float32), "next_obs": traj.next_obs[0],
-        }
+        items = replay.transitions(traj)
         state = state.replace(buffer=replay.add(state.buffer, items), env=env_carry, key=key)
 
         def train(state):
