@@ -66,6 +66,7 @@ class RunConfig:
     eval_episodes: int = 32
     checkpoint_every: int = 5  # chunks between checkpoints (and always after the last chunk)
     keep_checkpoints: int = 3
+    sweep: dict = dataclasses.field(default_factory=dict)  # {float hyper-parameter: [values]}
     out: str | None = None
 
 
@@ -138,6 +139,19 @@ def validate(run: RunConfig, algo_cfg) -> None:
             raise ConfigError(
                 f"--activation must be one of {', '.join(ACTIVATIONS)}, got {algo_cfg.activation!r}"
             )
+    floats = {k for k, v in dataclasses.asdict(algo_cfg).items() if isinstance(v, float)}
+    for name, values in run.sweep.items():
+        if name not in floats:
+            raise ConfigError(f"--sweep {name}: only float hyper-parameters of {run.algo} can be "
+                              f"swept: {', '.join(sorted(floats))}")
+        if len(values) < 1 or len(set(values)) != len(values):
+            raise ConfigError(f"--sweep {name} needs distinct values, got {values}")
+    if run.sweep:
+        import itertools
+
+        for combo in itertools.product(*run.sweep.values()):
+            member = dataclasses.replace(algo_cfg, **dict(zip(run.sweep, combo)))
+            validate(dataclasses.replace(run, sweep={}), member)
     # Algorithm-specific checks live in each agent's `make`; surface them as ConfigError.
     try:
         algo_module(run.algo).make(env, env_params, algo_cfg, total_steps=run.total_steps)

@@ -13,6 +13,7 @@ run. The loop knows nothing about any algorithm.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -92,9 +93,11 @@ def make_train(algo: Algorithm, num_seeds: int = 1, updates_per_chunk: int = 10)
 
     init_batch = jax.jit(jax.vmap(algo.init))
 
-    def init(key, hp: dict | None = None):
-        """States of `num_seeds` runs; seed i uses fold_in(key, i). hp: {name: [S]} or None."""
-        keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(jnp.arange(num_seeds))
+    def init(key, hp: dict | None = None, seeds_per_member: int | None = None):
+        """States of `num_seeds` runs; run i uses fold_in(key, i % seeds_per_member), so in a
+        sweep every grid member sees the same seeds. hp: {name: [num_seeds]} or None."""
+        index = jnp.arange(num_seeds) % (seeds_per_member or num_seeds)
+        keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(index)
         if hp is None:
             hp = {k: jnp.full((num_seeds,), v) for k, v in hyperparams(algo.config).items()}
         return init_batch(keys, hp)
@@ -108,6 +111,21 @@ def make_train(algo: Algorithm, num_seeds: int = 1, updates_per_chunk: int = 10)
         chunk=jax.jit(chunk, donate_argnums=0),
         trace_counter=counter,
     )
+
+
+def sweep_hparams(config, sweep: dict, num_seeds: int) -> tuple[dict, list[dict]]:
+    """Hyper-parameter leaves for a grid: run r is member r // num_seeds, seed r % num_seeds.
+
+    sweep: {name: [values]} over float fields of `config`. Returns ({name: [M * S]}, members).
+    """
+    base = hyperparams(config)
+    names = list(sweep)
+    members = [dict(zip(names, values)) for values in itertools.product(*sweep.values())]
+    hp = {
+        k: jnp.array([m.get(k, v) for m in members for _ in range(num_seeds)], jnp.float32)
+        for k, v in base.items()
+    }
+    return hp, members
 
 
 def plan_chunks(steps_per_update: int, total_steps: int, updates_per_chunk: int) -> tuple[int, int]:

@@ -39,3 +39,34 @@ def learning_curve(metrics: dict[str, np.ndarray], path: str, title: str = "") -
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
+
+
+def sweep_curves(metrics: dict[str, np.ndarray], members: list[dict], seeds_per_member: int,
+                 path: str, title: str = "") -> None:
+    """One curve (mean over its seeds, min-max band) per sweep member, against env steps."""
+    import warnings
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ret, steps = metrics["episode_return"], metrics["env_steps"][:, 0]
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for i, member in enumerate(members):
+        block = ret[:, i * seeds_per_member:(i + 1) * seeds_per_member]
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            mean, low, high = (np.nanmean(block, 1), np.nanmin(block, 1), np.nanmax(block, 1))
+        label = ", ".join(f"{k}={v:g}" for k, v in member.items())
+        ax.plot(steps, mean, label=label, color=f"C{i % 10}")
+        ax.fill_between(steps, low, high, alpha=0.15, color=f"C{i % 10}")
+    ax.set_xlabel("env steps per seed")
+    ax.ticklabel_format(axis="x", style="sci", scilimits=(-3, 4))
+    ax.set_ylabel("episode return (training)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

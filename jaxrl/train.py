@@ -88,6 +88,10 @@ def build_parser(algo: str) -> argparse.ArgumentParser:
         default = getattr(defaults, name)
         suffix = "" if default is None else f" (default: {default})"
         run.add_argument("--" + name.replace("_", "-"), type=typ, help=help_ + suffix)
+    run.add_argument("--sweep", action="append", metavar="NAME=V1,V2,...",
+                     help="train a grid over float hyper-parameters in one jitted program, "
+                     "e.g. --sweep lr=1e-3,3e-4 --sweep gamma=0.99,0.995 (repeatable); "
+                     "writes sweep.csv and sweep.png")
     run.add_argument("--env-param", action="append", metavar="NAME=VALUE",
                      help="override an env param, e.g. --env-param gravity=9.81 (repeatable)")
     run.add_argument("--config", help="JSON file of a run (e.g. a run folder's config.json); "
@@ -151,6 +155,16 @@ def parse_args(argv: list[str]) -> tuple[RunConfig, object, dict]:
         k, v = item.split("=", 1)
         env_params[k] = _parse_value(v)
     run_values["env_params"] = env_params
+    sweep = dict(file_values.get("sweep", {}))
+    for item in args.get("sweep", []) or []:
+        name, _, values = item.partition("=")
+        try:
+            sweep[name.replace("-", "_")] = [float(v) for v in values.split(",") if v]
+        except ValueError:
+            raise ConfigError(f"--sweep expects NAME=V1,V2,... with numbers, got {item!r}") from None
+        if not values:
+            raise ConfigError(f"--sweep expects NAME=V1,V2,..., got {item!r}")
+    run_values["sweep"] = sweep
     unknown = set(file_values) - run_fields - {"algo_config"}
     if unknown:
         raise ConfigError(f"unknown key {sorted(unknown)[0]!r} in --config")
@@ -260,15 +274,18 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
     updates_per_chunk, num_chunks = loop.plan_chunks(
         algo.steps_per_update, run.total_steps, wanted_chunk
     )
-    trainer = loop.make_train(algo, run.num_seeds, updates_per_chunk)
+    hp, members = loop.sweep_hparams(algo_cfg, run.sweep, run.num_seeds)
+    num_runs = len(members) * run.num_seeds
+    trainer = loop.make_train(algo, num_runs, updates_per_chunk)
     steps_per_seed = num_chunks * trainer.steps_per_chunk
     if not quiet:
-        print(f"jaxrl: {run.algo} on {run.env}, {run.num_seeds} seed(s) x {steps_per_seed:,} "
+        grid = f" x {len(members)} sweep members" if run.sweep else ""
+        print(f"jaxrl: {run.algo} on {run.env}, {run.num_seeds} seed(s){grid} x {steps_per_seed:,} "
               f"env steps, {num_chunks} chunks of {updates_per_chunk} updates"
               + (f" -> {out_dir}" if out_dir else ""), flush=True)
 
     t0 = time.perf_counter()
-    states = trainer.init(jax.random.key(run.seed))
+    states = trainer.init(jax.random.key(run.seed), hp, seeds_per_member=run.num_seeds)
     start_chunk = 0
     ckpt_dir = os.path.join(out_dir, "checkpoints") if out_dir else None
     if resume and ckpt_dir and checkpoint.list_checkpoints(ckpt_dir):
@@ -292,7 +309,7 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
                 checkpoint.save(ckpt_dir, info.index, states, keep=run.keep_checkpoints)
 
         callbacks.append(save_checkpoint)
-    progress = Progress(steps_per_seed, run.num_seeds, quiet, desc=f"{run.algo} {run.env}")
+    progress = Progress(steps_per_seed, num_runs, quiet, desc=f"{run.algo} {run.env}")
     callbacks.append(progress)
     try:
         states, history = loop.run(trainer, states, num_chunks, callbacks,
@@ -314,11 +331,12 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
         "algo": run.algo,
         "env": run.env,
         "num_seeds": run.num_seeds,
+        "num_runs": num_runs,
         "env_steps_per_seed": steps_per_seed,
         "train_seconds": round(train_s, 3),
         "compile_seconds": round(compile_s, 3),
         "steps_per_second": round((num_chunks - start_chunk) * trainer.steps_per_chunk
-                                  * run.num_seeds / max(run_s, 1e-9)),
+                                  * num_runs / max(run_s, 1e-9)),
         "resumed_at_chunk": start_chunk,
         "compiles": trainer.traces,
         "eval_episodes_per_seed": run.eval_episodes,
@@ -327,6 +345,23 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
         "eval_success_rate_per_seed": None if success is None
         else [round(float(x), 4) for x in np.asarray(success).mean(axis=1)],
     }
+    if run.sweep:
+        per_run = returns.mean(axis=1).reshape(len(members), run.num_seeds)
+        summary["sweep"] = [
+            {**m, "eval_return_mean": round(float(r.mean()), 3),
+             "eval_return_min": round(float(r.min()), 3), "eval_return_max": round(float(r.max()), 3)}
+            for m, r in zip(members, per_run)
+        ]
+    if out_dir and run.sweep:
+        import csv
+
+        with open(os.path.join(out_dir, "sweep.csv"), "w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=list(summary["sweep"][0]))
+            writer.writeheader()
+            writer.writerows(summary["sweep"])
+        plots.sweep_curves(read_metrics(os.path.join(out_dir, "metrics.csv")), members,
+                           run.num_seeds, os.path.join(out_dir, "sweep.png"),
+                           title=f"{run.algo} on {run.env}")
     if out_dir:
         with open(os.path.join(out_dir, "summary.json"), "w") as f:
             json.dump(summary, f, indent=2)
@@ -342,7 +377,9 @@ def report(summary: dict, out_dir: str | None) -> None:
     import numpy as np
 
     per_seed = np.array(summary["eval_return_per_seed"])
-    print(f"trained {summary['num_seeds']} seed(s) x {summary['env_steps_per_seed']:,} steps in "
+    runs = (f"{summary['num_runs']} runs ({summary['num_seeds']} seeds per sweep member)"
+            if summary.get("sweep") else f"{summary['num_seeds']} seed(s)")
+    print(f"trained {runs} x {summary['env_steps_per_seed']:,} steps in "
           f"{summary['train_seconds']:.1f} s (compile {summary['compile_seconds']:.1f} s, "
           f"{summary['compiles']} compile of the training chunk), "
           f"{summary['steps_per_second']:,} env steps/s after compile")
@@ -353,8 +390,13 @@ def report(summary: dict, out_dir: str | None) -> None:
     if summary["eval_success_rate_per_seed"] is not None:
         line += f", success rate {np.mean(summary['eval_success_rate_per_seed']):.0%}"
     print(line)
+    for m in summary.get("sweep", []):
+        print("  " + "  ".join(f"{k}={v:g}" for k, v in m.items() if not k.startswith("eval_"))
+              + f": mean return {m['eval_return_mean']:.1f} "
+              f"(min {m['eval_return_min']:.1f}, max {m['eval_return_max']:.1f})")
     if out_dir:
-        print(f"wrote {out_dir}/: config.json metrics.csv learning_curve.png summary.json")
+        extra = " sweep.csv sweep.png" if summary.get("sweep") else ""
+        print(f"wrote {out_dir}/: config.json metrics.csv learning_curve.png summary.json{extra}")
 
 
 def main(argv: list[str] | None = None) -> int:

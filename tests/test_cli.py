@@ -87,6 +87,10 @@ BAD = [
     ["--algo", "dqn", "--batch-size", "100000"],  # larger than the buffer
     ["--algo", "a3c", "--pull-timing", "sometimes"],
     ["--algo", "ddpg", "--env", "Pendulum-v1", "--noise", "pink"],
+    ["--sweep", "num_envs=4,8"],  # not a float hyper-parameter
+    ["--sweep", "lr=1e-3,abc"],
+    ["--sweep", "lr=1e-3,-1"],  # a member with an invalid learning rate
+    ["--sweep", "lr="],
 ]
 
 
