@@ -78,6 +78,27 @@ def read_metrics(path: str) -> dict[str, np.ndarray]:
     return out
 
 
+class TensorBoardLogger:
+    """Per chunk, each metric's mean over seeds (and the per-seed returns) as TensorBoard scalars,
+    at step = env steps per seed. Needs tensorboardX."""
+
+    def __init__(self, logdir: str):
+        from tensorboardX import SummaryWriter
+
+        self.writer = SummaryWriter(logdir)
+
+    def __call__(self, info, states=None):
+        for name, value in sorted(info.metrics.items()):
+            v = np.asarray(value, np.float64).reshape(-1)
+            if np.any(np.isfinite(v)):
+                self.writer.add_scalar(f"train/{name}", float(np.nanmean(v)), info.env_steps)
+        self.writer.add_scalar("time/wall_seconds", info.wall_time, info.env_steps)
+        self.writer.flush()
+
+    def close(self):
+        self.writer.close()
+
+
 class Progress:
     """A tqdm bar over env steps with steps/s, ETA and the current mean return (or silence)."""
 

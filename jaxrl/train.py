@@ -94,8 +94,11 @@ def build_parser(algo: str) -> argparse.ArgumentParser:
                      "writes sweep.csv and sweep.png")
     run.add_argument("--env-param", action="append", metavar="NAME=VALUE",
                      help="override an env param, e.g. --env-param gravity=9.81 (repeatable)")
-    run.add_argument("--config", help="JSON file of a run (e.g. a run folder's config.json); "
-                     "flags override its values")
+    run.add_argument("--config", help="JSON or YAML file of a run (e.g. a run folder's "
+                     "config.json); flags override its values")
+    run.add_argument("--tensorboard", action="store_true",
+                     help="also write TensorBoard event files to RUN_DIR/tensorboard "
+                     "(needs tensorboardX: pip install tensorboardX)")
     run.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR from its "
                      "last checkpoint to its original budget (no other flags but --quiet)")
     run.add_argument("--quiet", action="store_true", help="no progress bar, only the summary")
@@ -134,9 +137,15 @@ def parse_args(argv: list[str]) -> tuple[RunConfig, object, dict]:
     if getattr(known, "config", None):
         try:
             with open(known.config) as f:
-                file_values = json.load(f)
-        except (OSError, json.JSONDecodeError) as e:
-            raise ConfigError(f"cannot read --config {known.config}: {e}") from None
+                if known.config.endswith((".yaml", ".yml")):
+                    import yaml
+
+                    file_values = yaml.safe_load(f)
+                else:
+                    file_values = json.load(f)
+        except Exception as e:  # OSError, JSON or YAML syntax: one line either way
+            msg = str(e).splitlines()[0] if str(e) else type(e).__name__
+            raise ConfigError(f"cannot read --config {known.config}: {msg}") from None
         if not isinstance(file_values, dict):
             raise ConfigError(f"--config {known.config} must hold a JSON object")
     algo = getattr(known, "algo", None) or file_values.get("algo", DEFAULT_ALGO)
@@ -193,7 +202,12 @@ def parse_args(argv: list[str]) -> tuple[RunConfig, object, dict]:
                               f"got {v!r}")
     algo_cfg = cfg_cls(**cfg_values)
     extra = {"quiet": args.get("quiet", False), "list_envs": args.get("list_envs", False),
-             "resume": resume}
+             "resume": resume, "tensorboard": args.get("tensorboard", False)}
+    if extra["tensorboard"]:
+        try:
+            import tensorboardX  # noqa: F401
+        except ImportError:
+            raise ConfigError("--tensorboard needs tensorboardX: pip install tensorboardX") from None
     if resume:
         run.out = resume
     return run, algo_cfg, extra
@@ -255,7 +269,7 @@ def non_finite_guard(algo, ckpt_dir):
 
 
 def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = None,
-          resume: bool = False) -> dict:
+          resume: bool = False, tensorboard: bool = False) -> dict:
     """Train `run.num_seeds` seeds, evaluate greedily, write the run folder if `out_dir`.
 
     With `resume`, continue from the newest checkpoint in `out_dir/checkpoints` (if any).
@@ -266,7 +280,13 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
     import numpy as np
 
     from jaxrl import checkpoint, evaluate, loop, plots
-    from jaxrl.logging import CSVLogger, Progress, read_metrics, truncate_metrics
+    from jaxrl.logging import (
+        CSVLogger,
+        Progress,
+        TensorBoardLogger,
+        read_metrics,
+        truncate_metrics,
+    )
 
     env, env_params = make_env(run)
     algo = algo_module(run.algo).make(env, env_params, algo_cfg, total_steps=run.total_steps)
@@ -311,6 +331,10 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
         callbacks.append(save_checkpoint)
     progress = Progress(steps_per_seed, num_runs, quiet, desc=f"{run.algo} {run.env}")
     callbacks.append(progress)
+    tb = TensorBoardLogger(os.path.join(out_dir, "tensorboard")) if tensorboard and out_dir \
+        else None
+    if tb:
+        callbacks.append(tb)
     try:
         states, history = loop.run(trainer, states, num_chunks, callbacks,
                                    start_chunk=start_chunk, start_time=t0)
@@ -319,6 +343,8 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
         progress.close()
         if csv_logger:
             csv_logger.close()
+        if tb:
+            tb.close()
     train_s = time.perf_counter() - t0
     run_s = time.perf_counter() - t_run
 
@@ -421,7 +447,7 @@ def main(argv: list[str] | None = None) -> int:
         os.replace(tmp, os.path.join(out_dir, "config.json"))
     try:
         summary = train(run, algo_cfg, quiet=extra["quiet"], out_dir=out_dir,
-                        resume=bool(extra["resume"]))
+                        resume=bool(extra["resume"]), tensorboard=extra["tensorboard"])
     except TrainingDiverged as e:
         print(f"jaxrl.train: error: {e}", file=sys.stderr)
         return 1

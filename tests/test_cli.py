@@ -91,6 +91,7 @@ BAD = [
     ["--sweep", "lr=1e-3,abc"],
     ["--sweep", "lr=1e-3,-1"],  # a member with an invalid learning rate
     ["--sweep", "lr="],
+    ["--config", "tests/test_cli.py"],  # a file that is neither JSON nor YAML
 ]
 
 
@@ -103,3 +104,27 @@ def test_bad_input_is_a_one_line_error_and_writes_nothing(args, tmp_path):
     assert len(lines) == 1 and lines[0].startswith("jaxrl.train: error:"), p.stderr
     assert "Traceback" not in p.stderr
     assert not out.exists()
+
+
+def test_yaml_config_and_tensorboard_event_files(tmp_path):
+    cfg = tmp_path / "run.yaml"
+    cfg.write_text("algo: a2c\ntotal_steps: 8000\neval_episodes: 2\nalgo_config:\n  lr: 0.002\n")
+    out = tmp_path / "run"
+    p = cli("--quiet", "--config", str(cfg), "--tensorboard", "--out", str(out))
+    assert p.returncode == 0, p.stderr
+    saved = json.loads((out / "config.json").read_text())
+    assert saved["algo"] == "a2c" and saved["algo_config"]["lr"] == 0.002
+    events = list((out / "tensorboard").glob("events.out.tfevents.*"))
+    assert events and events[0].stat().st_size > 0
+    from tensorboardX.proto import event_pb2  # read back: the scalars are there
+
+    import struct
+
+    data = events[0].read_bytes()
+    tags, pos = set(), 0
+    while pos < len(data):
+        (length,) = struct.unpack("<Q", data[pos:pos + 8])
+        event = event_pb2.Event.FromString(data[pos + 12:pos + 12 + length])
+        tags.update(v.tag for v in event.summary.value)
+        pos += 12 + length + 4
+    assert {"train/loss", "train/episode_return", "time/wall_seconds"} <= tags
