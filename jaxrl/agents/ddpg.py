@@ -93,7 +93,7 @@ def make(env, env_params, config: DDPGConfig = DDPGConfig(), total_steps: int | 
         a = actor.apply(params, obs)
         if greedy:
             return a
-        noise = 0.1 * half_range * jax.random.normal(key, a.shape)
+        noise = config.exploration_noise * half_range * jax.random.normal(key, a.shape)
         return jnp.clip(a + noise, low, high)
 
     def init(key, hp=None):

@@ -135,11 +135,8 @@ def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | No
         state = state.replace(buffer=replay.add(state.buffer, items), env=env_carry, key=key)
 
         def train(state):
-            def step(s, k):
-                return learn(s, k)
-
-            state, metrics = jax.lax.scan(step, state, jax.random.split(k_learn,
-                                                                        config.gradient_steps))
+            keys = jax.random.split(k_learn, config.gradient_steps)
+            state, metrics = jax.lax.scan(learn, state, keys)
             return state, jax.tree.map(jnp.mean, metrics)
 
         def skip(state):
@@ -148,15 +145,10 @@ def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | No
         ready = state.buffer.size >= config.learning_starts
         state, metrics = jax.lax.cond(ready, train, skip, state)
         updates = state.updates + 1
-        hard = (updates % config.target_update_period) == 0
-        target = jax.tree.map(
-            lambda t, o: jnp.where(hard, o, t), state.target_params, state.params
-        ) if config.target_update_period > 0 else state.target_params
-        target = jax.lax.cond(
-            state.hp["tau"] < 1.0,
-            lambda: losses.polyak(state.target_params, state.params, state.hp["tau"]),
-            lambda: target,
-        )
+        # tau < 1: Polyak every update; tau = 1: a hard copy every target_update_period updates.
+        copy_now = (state.hp["tau"] < 1.0) | (updates % config.target_update_period == 0)
+        tau = jnp.where(copy_now, state.hp["tau"], 0.0)
+        target = losses.polyak(state.target_params, state.params, tau)
         metrics = {**metrics, "epsilon": eps, **episode_metrics(traj)}
         return state.replace(target_params=target, updates=updates), metrics
 
