@@ -59,6 +59,11 @@ def _register_builtin() -> None:
     register("MountainCarContinuous-v0", classic.MountainCarContinuous)
     register("Pendulum-v1", classic.Pendulum)
 
+    from envs import lander
+
+    register("LunarLander-v3", lander.LunarLander)
+    register("LunarLanderContinuous-v3", lander.LunarLanderContinuous)
+
 
 _register_builtin()
 

@@ -26,3 +26,12 @@ def test_env_throughput_quick():
     assert {r["env"] for r in rows} == {"CartPole-v1", "Pendulum-v1"}
     assert all(r["ours"]["steps_per_s"] > 0 for r in rows)
     assert rows[0]["gymnasium_single"]["steps_per_s"] > 0  # gymnasium is a dependency
+
+
+def test_lander_throughput_quick():
+    import lander_throughput
+
+    results = lander_throughput.main(["--quick", "--envs", "LunarLander-v3"])
+    (row,) = results["rows"]
+    assert row["ours"]["steps_per_s"] > 0 and row["ours"]["finite"]
+    assert results["gymnasium"]["LunarLander-v3"]["single"]["steps_per_s"] > 0

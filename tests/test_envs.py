@@ -20,10 +20,19 @@ RESET_RANGES = {
     "MountainCarContinuous-v0": {"position": (-0.6, -0.4), "velocity": (0.0, 0.0)},
     "Pendulum-v1": {"theta": (-np.pi, np.pi), "theta_dot": (-1.0, 1.0)},
 }
+# Envs whose reset is checked against their reference elsewhere (tests/test_lander.py).
+LANDERS = {"LunarLander-v3", "LunarLanderContinuous-v3"}
+RESET_CHECKED_ELSEWHERE = LANDERS  # tests/test_lander.py
+# The million-step run on this CPU uses the landers' fast solver mode (30/10 iterations); the
+# default 180/60 mode's NaN check runs in benchmarks/lander_throughput.py on the GPU.
+# gymnasium declares LunarLander's observation box but nothing clips to it: a lander spinning on
+# the ground or flying off the top leaves it, in Box2D as here (the spec's section 1.5).
+OBS_MAY_LEAVE_SPACE = LANDERS
+LONG_RUN_PARAMS = {env_id: dict(velocity_iterations=30, position_iterations=10) for env_id in LANDERS}
 
 
 def test_every_registered_env_has_a_reset_range():
-    assert set(RESET_RANGES) <= set(ALL)
+    assert set(RESET_RANGES) | RESET_CHECKED_ELSEWHERE == set(ALL)
 
 
 @pytest.mark.parametrize("env_id", list(RESET_RANGES))
@@ -94,10 +103,11 @@ def _random_run(env, params, key, num_envs, num_steps):
 
 @pytest.mark.parametrize("env_id", ALL)
 def test_a_million_random_steps_stay_finite_and_inside_the_space(env_id):
-    env, params = envs.make(env_id)
+    env, params = envs.make(env_id, **LONG_RUN_PARAMS.get(env_id, {}))
     bad, outside, episodes = _random_run(env, params, jax.random.key(2), 1000, 1000)
     assert not bool(bad), "NaN or inf"
-    assert not bool(outside), "observation outside the declared space"
+    if env_id not in OBS_MAY_LEAVE_SPACE:
+        assert not bool(outside), "observation outside the declared space"
     assert int(episodes) > 0
 
 

@@ -1,0 +1,12 @@
+"""LunarLander in pure JAX on a port of Box2D 2.3's solver (see `physics`)."""
+
+from envs.lander.lunar_lander import (
+    LunarLander,
+    LunarLanderContinuous,
+    LunarLanderParams,
+    LunarLanderState,
+    heuristic,
+)
+
+__all__ = ["LunarLander", "LunarLanderContinuous", "LunarLanderParams", "LunarLanderState",
+           "heuristic"]

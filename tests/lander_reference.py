@@ -1,0 +1,103 @@
+"""Gymnasium's Box2D LunarLander-v3 as the reference, and the JAX lander driven by its RNG draws.
+
+gymnasium seeds its env with ``np.random.Generator(PCG64(SeedSequence(seed)))`` — the generator
+``np.random.default_rng(seed)`` builds — and draws, in order: 12 terrain heights, 2 initial-force
+components, (2 wind indices with wind on), then 2 dispersions on every step, the reset's own step
+included. `draws` replays that sequence, so the JAX env sees exactly the reference's randomness.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import gymnasium as gym
+import jax
+import jax.numpy as jnp
+import numpy as np
+from gymnasium.envs.box2d.lunar_lander import heuristic as box2d_heuristic
+
+from envs import lander
+
+MAX_STEPS = 1000
+ENDINGS = ("sleep", "crash", "out", "timeout")
+
+
+def draws(seed: int, steps: int = MAX_STEPS, height: float = 400 / 30):
+    rng = np.random.default_rng(seed)
+    heights = rng.uniform(0, height / 2, size=(12,))
+    force = np.array([rng.uniform(-1000, 1000), rng.uniform(-1000, 1000)])
+    dispersion = np.array([[rng.uniform(-1, 1) / 30 for _ in range(2)] for _ in range(steps + 1)])
+    return heights, force, np.zeros(2, np.int64), dispersion
+
+
+def batched_draws(seeds, steps: int = MAX_STEPS):
+    h, f, w, d = zip(*[draws(s, steps) for s in seeds])
+    return (jnp.asarray(np.stack(h), jnp.float32), jnp.asarray(np.stack(f), jnp.float32),
+            jnp.asarray(np.stack(w), jnp.int32), jnp.asarray(np.stack(d), jnp.float32))
+
+
+def random_actions(continuous: bool, n: int, steps: int = MAX_STEPS, seed: int = 12345):
+    rng = np.random.default_rng(seed)
+    if continuous:
+        return rng.uniform(-1, 1, (n, steps, 2)).astype(np.float32)
+    return rng.integers(0, 4, (n, steps)).astype(np.int32)
+
+
+def reference_episode(seed: int, continuous: bool, actions=None):
+    """One reference episode: the heuristic (actions None) or fixed actions.
+
+    Returns (observations (T+1, 8), rewards (T,), ending)."""
+    env = gym.make("LunarLander-v3", continuous=continuous)
+    obs, _ = env.reset(seed=seed)
+    observations, rewards, ending = [obs], [], "timeout"
+    for t in range(MAX_STEPS):
+        if actions is None:
+            a = box2d_heuristic(env, obs)
+        else:
+            a = actions[t] if continuous else int(actions[t])
+        obs, r, terminated, truncated, _ = env.step(a)
+        observations.append(obs)
+        rewards.append(r)
+        if terminated:
+            u = env.unwrapped
+            ending = "sleep" if not u.lander.awake else ("crash" if u.game_over else "out")
+        if terminated or truncated:
+            break
+    env.close()
+    return np.array(observations), np.array(rewards), ending
+
+
+@functools.cache
+def jax_runner(continuous: bool, params: lander.LunarLanderParams):
+    """jit(vmap(episode)) on replayed draws: per row, the heuristic where `use_heuristic`, else
+    the given actions. Runs until every episode has ended. Returns (obs (B, T+1, 8), rewards (B, T),
+    length (B,), ending code (B,): 0 sleep, 1 crash, 2 out, 3 timeout)."""
+    env = lander.LunarLanderContinuous() if continuous else lander.LunarLander()
+
+    def episode(heights, force, wind, dispersion, actions, use_heuristic):
+        obs, state = env.reset_from(heights, force, wind, dispersion[0], params)
+
+        def body(carry, xs):
+            obs, state, done, length, ending = carry
+            disp, fixed = xs
+            a = jnp.where(use_heuristic, lander.heuristic(obs, continuous), fixed)
+            obs2, state2, r, term, info = env.step_from(state, a, disp, params)
+            trunc = state2.time >= MAX_STEPS
+            live = ~done
+            code = jnp.where(info["landed"], 0, jnp.where(info["crashed"], 1,
+                                                          jnp.where(info["out_of_bounds"], 2, 3)))
+            ending = jnp.where(live & (term | trunc), code, ending)
+            length = length + live
+            out = (jnp.where(live, obs2, obs), jnp.where(live, r, 0.0))
+            return (obs2, state2, done | term | trunc, length, ending), out
+
+        init = (obs, state, jnp.bool_(False), jnp.int32(0), jnp.int32(3))
+        (_, _, _, length, ending), (obs_seq, rewards) = jax.lax.scan(
+            body, init, (dispersion[1:], actions))
+        return jnp.concatenate([obs[None], obs_seq]), rewards, length, ending
+
+    return jax.jit(jax.vmap(episode))
+
+
+def endings_of(codes) -> np.ndarray:
+    return np.array([ENDINGS[int(c)] for c in np.asarray(codes)])
