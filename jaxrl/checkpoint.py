@@ -81,3 +81,27 @@ def restore(path: str, template):
         return jax.numpy.asarray(x, dtype=t.dtype)
 
     return jax.tree.map(leaf, template, loaded)
+
+
+class DiskSpaceError(RuntimeError):
+    """Not enough free disk for the checkpoints a run will keep."""
+
+
+def check_space(directory: str, states, keep: int) -> None:
+    """Raise DiskSpaceError before training if `directory`'s disk cannot hold `keep` checkpoints
+    of `states` (plus one being written, plus a margin for logs and plots).
+
+    The free-byte count can be faked with JAXRL_FAKE_FREE_BYTES (tests)."""
+    import shutil
+
+    size = sum(int(getattr(x, "nbytes", 0)) for x in jax.tree.leaves(states))
+    need = size * (keep + 1) + (16 << 20)
+    probe = os.path.abspath(directory)
+    while not os.path.exists(probe):
+        probe = os.path.dirname(probe)
+    fake = os.environ.get("JAXRL_FAKE_FREE_BYTES")
+    free = int(fake) if fake else shutil.disk_usage(probe).free
+    if free < need:
+        raise DiskSpaceError(f"not enough disk space in {probe}: the run needs about "
+                             f"{need / 2**20:.0f} MiB for {keep} checkpoints of "
+                             f"{size / 2**20:.1f} MiB, {free / 2**20:.0f} MiB free")

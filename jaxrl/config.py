@@ -130,6 +130,8 @@ def validate(run: RunConfig, algo_cfg) -> None:
                 raise ConfigError(f"{flag} must be in [0, 1], got {value}")
             if value < 0 and f.name.endswith(("_coef", "_eps", "_noise", "epsilon")):
                 raise ConfigError(f"{flag} must be >= 0, got {value}")
+            if f.name in ("eps_start", "eps_end", "exploration_fraction") and not 0.0 <= value <= 1.0:
+                raise ConfigError(f"{flag} must be in [0, 1], got {value}")
         if isinstance(value, tuple) and (not value or any(w <= 0 for w in value)):
             raise ConfigError(f"{flag} needs positive layer widths, got {value}")
     if hasattr(algo_cfg, "activation"):
@@ -139,6 +141,12 @@ def validate(run: RunConfig, algo_cfg) -> None:
             raise ConfigError(
                 f"--activation must be one of {', '.join(ACTIVATIONS)}, got {algo_cfg.activation!r}"
             )
+    if hasattr(algo_cfg, "optimizer"):
+        from jaxrl.agents.common import OPTIMIZERS
+
+        if algo_cfg.optimizer not in OPTIMIZERS:
+            raise ConfigError(
+                f"--optimizer must be one of {', '.join(OPTIMIZERS)}, got {algo_cfg.optimizer!r}")
     floats = {k for k, v in dataclasses.asdict(algo_cfg).items() if isinstance(v, float)}
     for name, values in run.sweep.items():
         if name not in floats:

@@ -6,6 +6,7 @@ Success, per env (written in the README too):
   MountainCar-v0            the flag is reached (terminated) before the 200-step limit
   MountainCarContinuous-v0  the flag is reached (terminated) before the 999-step limit
   Pendulum-v1               episode return >= -200
+  LunarLander-v3 (both)     episode return >= 200 (gymnasium's reward_threshold)
 """
 
 from __future__ import annotations
@@ -35,6 +36,8 @@ def success(env_id: str, result: EpisodeResult, max_steps: int):
         return result.terminated
     if env_id == "Pendulum-v1":
         return result.returns >= -200.0
+    if env_id in ("LunarLander-v3", "LunarLanderContinuous-v3"):
+        return result.returns >= 200.0
     return None
 
 
@@ -96,3 +99,114 @@ def evaluate_seeds(algo, env, env_params, states, key, num_episodes: int = 32, g
             env, env_params, algo.act, p, k, num_episodes, greedy, max_steps
         )
     )(params, keys)
+
+
+# --------------------------------------------------------------------------------------------
+# python -m jaxrl.evaluate RUN_DIR
+# --------------------------------------------------------------------------------------------
+def record_episode(env, env_params, act, policy_params, key, renderer, max_frames: int = 1000):
+    """One greedy episode of one seed, drawn frame by frame: (frames, return, length)."""
+    import numpy as np
+
+    from envs.core import Box
+
+    space = env.action_space(env_params)
+    limit = int(env_params.max_steps_in_episode)
+    step = jax.jit(lambda k, s, a: env.step_env(k, s, a, env_params))
+    policy = jax.jit(lambda o, k: act(policy_params, o, k, True))
+    k_reset, key = jax.random.split(key)
+    obs, state = jax.jit(env.reset)(k_reset, env_params)
+    frames, total, t = [], 0.0, 0
+    while t < limit:
+        key, k_act, k_env = jax.random.split(key, 3)
+        action = policy(obs, k_act)
+        if isinstance(space, Box):
+            action = jnp.clip(action, space.low, space.high)
+        if len(frames) < max_frames:
+            frames.append(renderer(state, action))
+        obs, state, reward, terminated, _ = step(k_env, state, action)
+        total, t = total + float(reward), t + 1
+        if bool(terminated):
+            break
+    if len(frames) < max_frames:
+        frames.append(renderer(state, None))
+    return np.stack(frames), total, t
+
+
+def main(argv=None) -> int:
+    import argparse
+    import json
+    import os
+    import sys
+
+    import numpy as np
+
+    from envs.render import Renderer, can_render, save_gif
+    from jaxrl import checkpoint
+    from jaxrl.config import ConfigError
+    from jaxrl.train import parse_args, setup
+
+    p = argparse.ArgumentParser(
+        prog="python -m jaxrl.evaluate",
+        description="Greedy episodes from a run folder's newest checkpoint: return and success "
+                    "rate per seed (eval.json), and a GIF of one episode for envs that render.")
+    p.add_argument("run_dir", help="a folder written by `python -m jaxrl.train`")
+    p.add_argument("--episodes", type=int, default=32, help="greedy episodes per seed")
+    p.add_argument("--seed-index", type=int, default=0, help="which seed the GIF shows")
+    p.add_argument("--gif", default=None, help="GIF path (default RUN_DIR/episode.gif)")
+    p.add_argument("--no-gif", action="store_true", help="skip the GIF")
+    p.add_argument("--fps", type=int, default=30)
+    p.add_argument("--max-frames", type=int, default=600, help="frames kept in the GIF")
+    args = p.parse_args(argv)
+    try:
+        config = os.path.join(args.run_dir, "config.json")
+        if not os.path.isfile(config):
+            raise ConfigError(f"{args.run_dir}: no config.json, so not a run folder")
+        if args.episodes <= 0:
+            raise ConfigError(f"--episodes must be positive, got {args.episodes}")
+        saved = checkpoint.list_checkpoints(os.path.join(args.run_dir, "checkpoints"))
+        if not saved:
+            raise ConfigError(f"{args.run_dir}: no checkpoint in checkpoints/ to evaluate")
+        run, algo_cfg, _ = parse_args(["--config", config])
+        s = setup(run, algo_cfg)
+        num_runs = s.num_runs
+        if not 0 <= args.seed_index < num_runs:
+            raise ConfigError(f"--seed-index must be in [0, {num_runs}), got {args.seed_index}")
+    except ConfigError as e:
+        print(f"jaxrl.evaluate: error: {e}", file=sys.stderr)
+        return 2
+    states = s.trainer.init(jax.random.key(run.seed), s.hp, seeds_per_member=run.num_seeds)
+    states = checkpoint.restore(saved[-1], states)
+    result = evaluate_seeds(s.algo, s.env, s.env_params, states, jax.random.key(run.seed + 7),
+                            args.episodes)
+    returns = np.asarray(result.returns)
+    ok = success(run.env, result, int(s.env_params.max_steps_in_episode))
+    report = {"checkpoint": os.path.basename(saved[-1]), "episodes_per_seed": args.episodes,
+              "return_mean": float(returns.mean()),
+              "return_per_seed": [round(float(x), 3) for x in returns.mean(1)],
+              "success_rate_per_seed": None if ok is None
+              else [round(float(x), 4) for x in np.asarray(ok).mean(1)]}
+    print(f"{run.algo} on {run.env}, {os.path.basename(saved[-1])}: greedy return "
+          f"{returns.mean():.2f} (per seed {report['return_per_seed']})"
+          + ("" if ok is None else f", success rate {float(np.asarray(ok).mean()):.3f}"))
+    if not args.no_gif and can_render(run.env):
+        params = jax.tree.map(lambda x: x[args.seed_index], jax.vmap(s.algo.policy_params)(states))
+        renderer = Renderer(run.env, s.env_params)
+        frames, ret, length = record_episode(s.env, s.env_params, s.algo.act, params,
+                                             jax.random.key(run.seed + 11), renderer,
+                                             args.max_frames)
+        renderer.close()
+        path = save_gif(frames, args.gif or os.path.join(args.run_dir, "episode.gif"), args.fps)
+        report["gif"] = path
+        print(f"wrote {path}: seed {args.seed_index}, {length} steps, return {ret:.2f}")
+    tmp = os.path.join(args.run_dir, "eval.json.tmp")
+    with open(tmp, "w") as f:
+        json.dump(report, f, indent=2)
+    os.replace(tmp, os.path.join(args.run_dir, "eval.json"))
+    return 0
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())

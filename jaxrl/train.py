@@ -268,6 +268,27 @@ def non_finite_guard(algo, ckpt_dir):
     return check
 
 
+def setup(run: RunConfig, algo_cfg):
+    """The env, algorithm, trainer and hyper-parameter grid a run config describes (shared by
+    training and `jaxrl.evaluate`, so a checkpoint restores into exactly the same structure)."""
+    import types
+
+    from jaxrl import loop
+
+    env, env_params = make_env(run)
+    algo = algo_module(run.algo).make(env, env_params, algo_cfg, total_steps=run.total_steps)
+    wanted_chunk = run.chunk_updates or max(1, run.total_steps // algo.steps_per_update // 20)
+    updates_per_chunk, num_chunks = loop.plan_chunks(
+        algo.steps_per_update, run.total_steps, wanted_chunk
+    )
+    hp, members = loop.sweep_hparams(algo_cfg, run.sweep, run.num_seeds)
+    num_runs = len(members) * run.num_seeds
+    trainer = loop.make_train(algo, num_runs, updates_per_chunk)
+    return types.SimpleNamespace(env=env, env_params=env_params, algo=algo, trainer=trainer, hp=hp,
+                                 members=members, num_runs=num_runs, num_chunks=num_chunks,
+                                 updates_per_chunk=updates_per_chunk)
+
+
 def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = None,
           resume: bool = False, tensorboard: bool = False) -> dict:
     """Train `run.num_seeds` seeds, evaluate greedily, write the run folder if `out_dir`.
@@ -288,15 +309,10 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
         truncate_metrics,
     )
 
-    env, env_params = make_env(run)
-    algo = algo_module(run.algo).make(env, env_params, algo_cfg, total_steps=run.total_steps)
-    wanted_chunk = run.chunk_updates or max(1, run.total_steps // algo.steps_per_update // 20)
-    updates_per_chunk, num_chunks = loop.plan_chunks(
-        algo.steps_per_update, run.total_steps, wanted_chunk
-    )
-    hp, members = loop.sweep_hparams(algo_cfg, run.sweep, run.num_seeds)
-    num_runs = len(members) * run.num_seeds
-    trainer = loop.make_train(algo, num_runs, updates_per_chunk)
+    s = setup(run, algo_cfg)
+    env, env_params, algo, trainer, hp, members = s.env, s.env_params, s.algo, s.trainer, s.hp, \
+        s.members
+    num_runs, num_chunks, updates_per_chunk = s.num_runs, s.num_chunks, s.updates_per_chunk
     steps_per_seed = num_chunks * trainer.steps_per_chunk
     if not quiet:
         grid = f" x {len(members)} sweep members" if run.sweep else ""
@@ -314,6 +330,8 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
         start_chunk = checkpoint.chunk_of(latest) + 1
         if not quiet:
             print(f"resuming from {latest} (chunk {start_chunk} of {num_chunks})", flush=True)
+    if ckpt_dir:  # before any compute is spent: a full disk is a clear error, not a crash
+        checkpoint.check_space(ckpt_dir, states, run.keep_checkpoints)
     if out_dir:  # rows written after the checkpoint (a crash) are replayed, not duplicated
         truncate_metrics(os.path.join(out_dir, "metrics.csv"), start_chunk)
     compile_s = trainer.compile(states)
@@ -445,12 +463,21 @@ def main(argv: list[str] | None = None) -> int:
         with open(tmp, "w") as f:
             json.dump(resolved_config(run, algo_cfg), f, indent=2)
         os.replace(tmp, os.path.join(out_dir, "config.json"))
+    from jaxrl.checkpoint import DiskSpaceError
+
     try:
         summary = train(run, algo_cfg, quiet=extra["quiet"], out_dir=out_dir,
                         resume=bool(extra["resume"]), tensorboard=extra["tensorboard"])
     except TrainingDiverged as e:
         print(f"jaxrl.train: error: {e}", file=sys.stderr)
         return 1
+    except DiskSpaceError as e:
+        if not extra["resume"]:  # nothing was trained: leave no run folder behind
+            import shutil
+
+            shutil.rmtree(out_dir, ignore_errors=True)
+        print(f"jaxrl.train: error: {e}", file=sys.stderr)
+        return 2
     report(summary, out_dir)
     return 0
 

@@ -92,6 +92,27 @@ BAD = [
     ["--sweep", "lr=1e-3,-1"],  # a member with an invalid learning rate
     ["--sweep", "lr="],
     ["--config", "tests/test_cli.py"],  # a file that is neither JSON nor YAML
+    ["--total-steps", "abc"],
+    ["--seed", "x"],
+    ["--num-seeds", "2.5"],
+    ["--num-envs", "-1"],
+    ["--chunk-updates", "-2"],
+    ["--gamma", "nan"],
+    ["--lr", "inf"],
+    ["--max-grad-norm", "0"],
+    ["--clip-eps", "-0.2"],
+    ["--hidden", ""],
+    ["--algo", "a3c", "--num-actors", "0"],
+    ["--algo", "a3c", "--optimizer", "lion"],
+    ["--sweep", "lr=1e-3,1e-3"],  # duplicate members
+    ["--algo", "dqn", "--eps-start", "1.5"],
+    ["--algo", "dqn", "--eps-end", "-0.1"],
+    ["--algo", "dqn", "--exploration-fraction", "2"],
+    ["--algo", "dqn", "--tau", "1.5"],
+    ["--algo", "dqn", "--loss", "l1"],
+    ["--algo", "ddpg", "--env", "Pendulum-v1", "--actor-lr", "0"],
+    ["--algo", "ddpg", "--env", "LunarLander-v3"],  # the discrete lander
+    ["--algo", "dqn", "--env", "LunarLanderContinuous-v3"],
 ]
 
 
@@ -128,3 +149,40 @@ def test_yaml_config_and_tensorboard_event_files(tmp_path):
         tags.update(v.tag for v in event.summary.value)
         pos += 12 + length + 4
     assert {"train/loss", "train/episode_return", "time/wall_seconds"} <= tags
+
+
+def test_a_full_disk_is_a_clear_error_before_training(tmp_path):
+    env = dict(os.environ, PYTHONPATH=ROOT, JAXRL_FAKE_FREE_BYTES="1000")
+    p = subprocess.run([sys.executable, "-m", "jaxrl.train", "--quiet", "--total-steps", "2000",
+                        "--out", str(tmp_path / "r")], capture_output=True, text=True, cwd=ROOT,
+                       env=env, timeout=600)
+    assert p.returncode == 2, p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and "not enough disk space" in lines[0] and "Traceback" not in p.stderr
+    assert not (tmp_path / "r").exists()
+
+
+def test_evaluate_a_run_folder_prints_success_and_writes_a_gif(tmp_path):
+    out = tmp_path / "run"
+    p = cli("--quiet", "--algo", "a2c", "--total-steps", "20000", "--num-seeds", "2",
+            "--eval-episodes", "2", "--out", str(out))
+    assert p.returncode == 0, p.stderr
+    env = dict(os.environ, PYTHONPATH=ROOT)
+    ev = subprocess.run([sys.executable, "-m", "jaxrl.evaluate", str(out), "--episodes", "4",
+                         "--max-frames", "50"], capture_output=True, text=True, cwd=ROOT, env=env,
+                        timeout=600)
+    assert ev.returncode == 0, ev.stderr
+    assert "greedy return" in ev.stdout and "success rate" in ev.stdout
+    report = json.loads((out / "eval.json").read_text())
+    assert len(report["return_per_seed"]) == 2 and len(report["success_rate_per_seed"]) == 2
+    gif = out / "episode.gif"
+    assert gif.read_bytes()[:6] == b"GIF89a"
+    from PIL import Image
+
+    with Image.open(gif) as im:
+        # gymnasium's CartPole picture; PIL merges identical consecutive frames
+        assert im.size == (600, 400) and 10 <= im.n_frames <= 50
+    assert ev.stderr.strip() == ""  # no warnings, no SDL noise
+    bad = subprocess.run([sys.executable, "-m", "jaxrl.evaluate", str(tmp_path / "none")],
+                         capture_output=True, text=True, cwd=ROOT, env=env, timeout=600)
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1

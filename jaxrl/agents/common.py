@@ -48,6 +48,9 @@ class Algorithm:
     steps_per_update: int  # env steps of one `update` (all envs together)
 
 
+OPTIMIZERS = ("adam", "rmsprop", "sgd")
+
+
 def make_optimizer(name: str, max_grad_norm, eps: float = 1e-5) -> optax.GradientTransformation:
     """Gradient clipping then Adam / RMSProp / SGD *direction* — the learning rate is applied by
     `apply_gradients`, so that it can be a traced hyper-parameter."""
@@ -58,7 +61,7 @@ def make_optimizer(name: str, max_grad_norm, eps: float = 1e-5) -> optax.Gradien
     elif name == "sgd":
         direction = optax.identity()
     else:
-        raise ValueError(f"unknown optimizer {name!r}; choose adam, rmsprop or sgd")
+        raise ValueError(f"unknown optimizer {name!r}; choose {', '.join(OPTIMIZERS)}")
     return optax.chain(optax.clip_by_global_norm(max_grad_norm), direction)
 
 
