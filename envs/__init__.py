@@ -63,6 +63,8 @@ def _register_builtin() -> None:
 
     register("LunarLander-v3", lander.LunarLander)
     register("LunarLanderContinuous-v3", lander.LunarLanderContinuous)
+    register("MarsLander-v0", lander.MarsLander)
+    register("MarsLanderContinuous-v0", lander.MarsLanderContinuous)
 
 
 _register_builtin()

@@ -21,8 +21,8 @@ RESET_RANGES = {
     "Pendulum-v1": {"theta": (-np.pi, np.pi), "theta_dot": (-1.0, 1.0)},
 }
 # Envs whose reset is checked against their reference elsewhere (tests/test_lander.py).
-LANDERS = {"LunarLander-v3", "LunarLanderContinuous-v3"}
-RESET_CHECKED_ELSEWHERE = LANDERS  # tests/test_lander.py
+LANDERS = {"LunarLander-v3", "LunarLanderContinuous-v3", "MarsLander-v0", "MarsLanderContinuous-v0"}
+RESET_CHECKED_ELSEWHERE = LANDERS  # tests/test_lander.py, tests/test_mars.py
 # The million-step run on this CPU uses the landers' fast solver mode (30/10 iterations); the
 # default 180/60 mode's NaN check runs in benchmarks/lander_throughput.py on the GPU.
 # gymnasium declares LunarLander's observation box but nothing clips to it: a lander spinning on

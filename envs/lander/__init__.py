@@ -7,6 +7,7 @@ from envs.lander.lunar_lander import (
     LunarLanderState,
     heuristic,
 )
+from envs.lander.mars import MarsLander, MarsLanderContinuous, MarsLanderParams
 
 __all__ = ["LunarLander", "LunarLanderContinuous", "LunarLanderParams", "LunarLanderState",
-           "heuristic"]
+           "MarsLander", "MarsLanderContinuous", "MarsLanderParams", "heuristic"]

@@ -1,0 +1,181 @@
+"""MarsLander-v0 and MarsLanderContinuous-v0: a harder LunarLander on the same Box2D port.
+
+What changes (../shared/specs/mars_lander.md), all of it params, one solver for both landers:
+- **A random flag each episode**, with a flat pad under it at least 2.5x the leg span wide;
+- **rough terrain**: 21 chunks of multi-octave random sines plus noise (`roughness` scales it),
+  always below half the viewport, so below the spawn height;
+- **a less stable lander**: a taller hull (centre of mass 0.31 m above the origin instead of
+  0.10), legs closer together and closer to vertical;
+- **stronger engines** (main 20 instead of 13, side 1.0 instead of 0.6; thrust/weight 2.1);
+- **the observation** is LunarLander's with x and y measured from the flag; `lookahead` > 0
+  appends the terrain height at that many points ahead of the lander (relative to its height).
+
+Reward, the spec's list read as a potential-based shaping plus per-step and terminal terms (the
+observation's normalised units; d = the distance to the flag, sqrt(s0^2 + s1^2)):
+    phi    = -150 d - 100 |v| - 80 |angle| + 10 (leg 1) + 10 (leg 2)   (legs: a reward for contact)
+    reward = phi - phi_prev + (0.5 if d <= 0.05 else 0.3 if d <= 0.1 else -0.1)
+             - 0.05 main power - 0.001 side power
+    crash (hull contact), out of frame (|s0'| >= 1 in world x, or above 1.3 x the viewport): -200
+    landed: +150, terminal.
+**Landed** means: both legs touching the ground (Box2D's IsTouching, not the contact flags), no hull contact, the island asleep by Box2D's rule (all
+bodies below 0.01 m/s and 2 deg/s for 0.5 s) and |x - flag_x| <= 0.05 (normalised: 0.5 m). Falling
+asleep anywhere else ends the episode with no bonus.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from envs.core import Box
+from envs.lander import physics as ph
+from envs.lander.lunar_lander import (
+    LunarLander,
+    LunarLanderParams,
+    scene_of,
+    terrain_x,
+)
+
+static = functools.partial(struct.field, pytree_node=False)
+
+
+@struct.dataclass
+class MarsLanderParams(LunarLanderParams):
+    main_engine_power: float = 20.0
+    side_engine_power: float = 1.0
+    roughness: float = 1.0  # 0 = flat ground (the easiest setting)
+    chunks: int = static(default=21)
+    pad_chunks: int = static(default=5)  # flat segments under the flag: 5 m
+    lander_poly: tuple = static(default=((-12, 30), (-15, 10), (-15, -10), (15, -10), (15, 10),
+                                         (12, 30)))
+    leg_away: float = static(default=14.0)
+    leg_limits: tuple = static(default=(0.15, 0.5))
+    lookahead: int = static(default=0)  # terrain heights appended to the observation
+    lookahead_spacing: float = static(default=1.0)  # metres between look-ahead samples
+    two_flags: bool = static(default=False)  # one flag, at the target
+
+
+def mars_terrain(key, params):
+    """Rough terrain with a flat pad: (vertex heights (chunks,), flag (x, y))."""
+    n = params.chunks
+    x = terrain_x(params)
+    k_amp, k_phase, k_noise, k_pad, k_base = jax.random.split(key, 5)
+    octaves = jnp.array([1.0, 2.0, 4.0, 8.0])
+    amps = jax.random.uniform(k_amp, (4,), minval=0.5, maxval=1.0) * jnp.array([1.6, 0.9, 0.5, 0.3])
+    phases = jax.random.uniform(k_phase, (4,), maxval=2 * math.pi)
+    waves = amps[:, None] * jnp.sin(2 * math.pi * octaves[:, None] * x[None, :] / params.width
+                                    + phases[:, None])
+    noise = jax.random.uniform(k_noise, (n,), minval=-0.4, maxval=0.4)
+    base = jax.random.uniform(k_base, (), minval=2.0, maxval=3.5)
+    y = base + params.roughness * (waves.sum(0) + noise)
+    # The pad: pad_chunks flat segments at a random place away from the edges.
+    first = jax.random.randint(k_pad, (), 2, n - 2 - params.pad_chunks)
+    idx = jnp.arange(n)
+    on_pad = (idx >= first) & (idx <= first + params.pad_chunks)
+    pad_y = jnp.clip(jnp.sum(jnp.where(on_pad, y, 0.0)) / (params.pad_chunks + 1), 0.5,
+                     params.height / 2 - 1.0)
+    y = jnp.where(on_pad, pad_y, y)
+    y = jnp.clip(y, 0.2, params.height / 2)  # below the spawn height, always
+    flag_x = x[first] + 0.5 * params.pad_chunks * (x[1] - x[0])
+    return y.astype(jnp.float32), (flag_x, pad_y)
+
+
+class MarsLander(LunarLander):
+    """Land next to a random flag on rough ground. Discrete: 0 noop, 1 left, 2 main, 3 right."""
+
+    id = "MarsLander-v0"
+    continuous = False
+
+    @property
+    def default_params(self) -> MarsLanderParams:
+        return MarsLanderParams()
+
+    def observation_space(self, params):
+        n = 8 + params.lookahead
+        return Box(-jnp.inf, jnp.inf, (n,))
+
+    def reset_env(self, key, params):
+        k_terrain, k_rest = jax.random.split(key)
+        terrain_y, flag = mars_terrain(k_terrain, params)
+        _, force, wind, dispersion = self.draw_reset(k_rest, params)
+        return self.start(terrain_y, flag, force, wind, dispersion, params)
+
+    def get_obs(self, state, params):
+        scene = scene_of(params)
+        b = state.physics.bodies
+        px, py = ph.hull_origin(scene, b.c[0], b.a[0])
+        half_w, half_h = params.width / 2, params.height / 2
+        obs = [
+            (px - state.flag[0]) / half_w,
+            (py - (state.flag[1] + params.leg_down / params.scale)) / half_h,
+            b.v[0, 0] * half_w / params.fps,
+            b.v[0, 1] * half_h / params.fps,
+            b.a[0],
+            20.0 * b.w[0] / params.fps,
+            state.legs_contact[0].astype(jnp.float32),
+            state.legs_contact[1].astype(jnp.float32),
+        ]
+        if params.lookahead:
+            # Heights ahead in the direction of travel (toward the flag when hovering).
+            direction = jnp.where(b.v[0, 0] >= 0, 1.0, -1.0)
+            xs = px + direction * params.lookahead_spacing * (1 + jnp.arange(params.lookahead))
+            hs = jnp.interp(xs, terrain_x(params), state.terrain_y)
+            obs.extend(list((hs - py) / half_h))
+        return jnp.stack(obs).astype(jnp.float32)
+
+    def outcome(self, obs, state, m_power, s_power, params):
+        dist = jnp.sqrt(obs[0] ** 2 + obs[1] ** 2)
+        shaping = (
+            -150.0 * dist
+            - 100.0 * jnp.sqrt(obs[2] ** 2 + obs[3] ** 2)
+            - 80.0 * jnp.abs(obs[4])
+            + 10.0 * obs[6]
+            + 10.0 * obs[7]
+        )
+        near = jnp.where(dist <= 0.05, 0.5, jnp.where(dist <= 0.1, 0.3, -0.1))
+        reward = shaping - state.prev_shaping + near - 0.05 * m_power - 0.001 * s_power
+        scene = scene_of(params)
+        b = state.physics.bodies
+        px, py = ph.hull_origin(scene, b.c[0], b.a[0])
+        out = (jnp.abs(px - params.width / 2) >= params.width / 2) | (py > 1.3 * params.height)
+        crashed = state.game_over | out
+        asleep = ~state.physics.awake
+        # Physical contact, not gymnasium's flags: a leg resting across a pad vertex drops its
+        # flag (the flag-drop quirk) while it stands on the ground.
+        legs_down = state.physics.leg_touching.any(axis=1).all()
+        landed = asleep & legs_down & ~state.game_over & \
+            (jnp.abs(px - state.flag[0]) <= 0.05 * params.width / 2)
+        reward = jnp.where(crashed, -200.0, reward)
+        reward = jnp.where(landed, 150.0, reward)
+        info = {"landed": landed, "crashed": state.game_over, "out_of_bounds": out,
+                "asleep_elsewhere": asleep & ~landed}
+        return reward, crashed | asleep, shaping, info
+
+
+class MarsLanderContinuous(MarsLander):
+    id = "MarsLanderContinuous-v0"
+    continuous = True
+
+
+def heuristic(obs, continuous: bool):
+    """gymnasium's heuristic retargeted to the flag (the observation is already relative to it),
+    with gains for the 0.5 m landing zone: stronger x correction and a hover target that keeps
+    altitude until the lander is over the pad."""
+    s = obs
+    angle_targ = jnp.clip(s[0] * 1.0 + s[2] * 2.0, -0.4, 0.4)
+    hover_targ = 2.0 * jnp.abs(s[0])
+    angle_todo = (angle_targ - s[4]) * 0.5 - s[5] * 1.0
+    hover_todo = (hover_targ - s[1]) * 0.5 - s[3] * 0.5
+    legs = (s[6] > 0) | (s[7] > 0)
+    angle_todo = jnp.where(legs, 0.0, angle_todo)
+    hover_todo = jnp.where(legs, -s[3] * 0.5, hover_todo)
+    if continuous:
+        return jnp.clip(jnp.stack([hover_todo * 20 - 1, -angle_todo * 20]), -1.0, 1.0)
+    a = jnp.where(angle_todo > 0.05, 1, 0)
+    a = jnp.where(angle_todo < -0.05, 3, a)
+    a = jnp.where((hover_todo > jnp.abs(angle_todo)) & (hover_todo > 0.05), 2, a)
+    return a.astype(jnp.int32)

@@ -1,0 +1,172 @@
+"""The Mars lander has no reference simulator: its tests are invariants (../shared/specs/mars_lander.md).
+
+Terrain statistics over many keys, the observation relative to the flag, free fall under gravity,
+the reward's terminal values, a heuristic retargeted to the flag that lands on flat ground and a
+random policy that almost never does — the last two in one compiled batch.
+"""
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import envs
+from envs.lander import mars, physics as ph
+from envs.lander.lunar_lander import scene_of, terrain_x
+
+# The fast solver mode keeps the CPU runs short; the invariants do not depend on it.
+FAST = dict(velocity_iterations=30, position_iterations=10)
+PARAMS = mars.MarsLanderParams(**FAST)
+KEYS = jax.random.split(jax.random.key(0), 1000)
+
+
+@functools.cache
+def terrains():
+    y, (fx, fy) = jax.jit(jax.vmap(mars.mars_terrain, in_axes=(0, None)))(KEYS, PARAMS)
+    return np.asarray(y), np.asarray(fx), np.asarray(fy)
+
+
+def test_registered_with_both_action_spaces():
+    env, params = envs.make("MarsLander-v0")
+    assert isinstance(params, mars.MarsLanderParams) and env.action_space(params).n == 4
+    env_c, params_c = envs.make("MarsLanderContinuous-v0")
+    assert env_c.action_space(params_c).shape == (2,)
+    assert env.observation_space(params).shape == (8,)
+    assert env.observation_space(params.replace(lookahead=3)).shape == (11,)
+
+
+def test_the_pad_under_the_flag_is_flat_and_wide_and_the_terrain_below_the_spawn():
+    y, fx, fy = terrains()
+    x = np.asarray(terrain_x(PARAMS))
+    seg = x[1] - x[0]
+    leg_span = 2 * PARAMS.leg_away / PARAMS.scale
+    on_pad = np.abs(x[None, :] - fx[:, None]) <= PARAMS.pad_chunks * seg / 2 + 1e-4
+    assert (on_pad.sum(1) == PARAMS.pad_chunks + 1).all()
+    np.testing.assert_allclose(np.where(on_pad, y, 0).max(1), fy, atol=1e-5)
+    np.testing.assert_allclose(np.where(on_pad, y, np.inf).min(1), fy, atol=1e-5)
+    assert PARAMS.pad_chunks * seg >= 2.5 * leg_span
+    assert y.max() <= PARAMS.height / 2 < PARAMS.height  # the spawn height is the viewport's top
+    # The flag lands anywhere but the edges, and the ground is rough off the pad.
+    assert fx.min() < 0.3 * PARAMS.width and fx.max() > 0.7 * PARAMS.width
+    assert fx.min() > 2 * seg and fx.max() < PARAMS.width - 2 * seg
+    off_pad_slope = np.abs(np.diff(y, axis=1))[~(on_pad[:, 1:] & on_pad[:, :-1])]
+    assert np.median(off_pad_slope) > 0.3 and off_pad_slope.max() > 1.5  # metres per 1 m chunk
+    assert np.std(fx) > 2.0 and np.std(fy) > 0.3
+
+
+def test_roughness_zero_is_flat_ground():
+    y, _ = mars.mars_terrain(KEYS[0], PARAMS.replace(roughness=0.0))
+    assert np.ptp(np.asarray(y)) < 1e-6
+
+
+def test_reset_observes_the_flag_and_free_fall_follows_gravity():
+    env = mars.MarsLander()
+    obs, state = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(KEYS[:256], PARAMS)
+    obs = np.asarray(obs)
+    scene = scene_of(PARAMS)
+    px, _ = jax.vmap(ph.hull_origin, in_axes=(None, 0, 0))(
+        scene, state.physics.bodies.c[:, 0], state.physics.bodies.a[:, 0])
+    np.testing.assert_allclose(obs[:, 0], (np.asarray(px) - np.asarray(state.flag[:, 0]))
+                               / (PARAMS.width / 2), atol=1e-5)
+    assert (obs[:, 1] > 0).all() and (obs[:, 6:] == 0).all()
+    # No engines for 20 steps after a force-free reset: the centre of mass of the three bodies
+    # falls with vy = g t (the leg motors' forces are internal), no drag.
+    params = PARAMS.replace(initial_random=0.0)
+    obs0, st = jax.jit(env.reset)(KEYS[0], params)
+    step = jax.jit(lambda s, k: env.step_env(k, s, jnp.int32(0), params))
+    for k in jax.random.split(KEYS[1], 20):
+        obs1, st, _, term, _ = step(st, k)
+        assert not term
+    m = np.array([scene.hull_mass, scene.leg_mass, scene.leg_mass])
+    vy = float(m @ np.asarray(st.physics.bodies.v[:, 1]) / m.sum())
+    np.testing.assert_allclose(vy, params.gravity * 21 / params.fps, rtol=1e-4)
+
+
+def batch_runs(continuous: bool, n_heuristic: int, n_random: int, roughness: float):
+    """One compiled batch: the retargeted heuristic on n_heuristic episodes, uniform random actions
+    on n_random. Returns per episode: return, length, final reward and the ending's info."""
+    env = mars.MarsLanderContinuous() if continuous else mars.MarsLander()
+    params = PARAMS.replace(roughness=roughness)
+    space = env.action_space(params)
+
+    def episode(key, use_heuristic):
+        k_reset, k_run = jax.random.split(key)
+        obs, state = env.reset(k_reset, params)
+        blank = {k: jnp.bool_(False) for k in ("landed", "crashed", "out_of_bounds",
+                                              "asleep_elsewhere")}
+
+        def body(carry, k):
+            obs, state, done, ret, length, last, ending = carry
+            k_act, k_step = jax.random.split(k)
+            a = jnp.where(use_heuristic, mars.heuristic(obs, continuous), space.sample(k_act))
+            obs2, state2, r, term, info = env.step_env(k_step, state, a, params)
+            live = ~done
+            end = live & (term | (state2.time >= params.max_steps_in_episode))
+            ending = {k: jnp.where(end, info[k], v) for k, v in ending.items()}
+            keep = lambda new, old: jnp.where(live, new, old)  # noqa: E731
+            return (keep(obs2, obs), jax.tree.map(keep, state2, state), done | end,
+                    ret + jnp.where(live, r, 0.0), length + live, keep(r, last), ending), None
+
+        init = (obs, state, jnp.bool_(False), jnp.float32(0), jnp.int32(0), jnp.float32(0), blank)
+        carry, _ = jax.lax.scan(body, init, jax.random.split(k_run, params.max_steps_in_episode))
+        _, _, _, ret, length, last, ending = carry
+        return ret, length, last, ending
+
+    use = jnp.arange(n_heuristic + n_random) < n_heuristic
+    keys = jax.random.split(jax.random.key(7), n_heuristic + n_random)
+    out = jax.jit(jax.vmap(episode))(keys, use)
+    return jax.tree.map(np.asarray, out), n_heuristic
+
+
+def test_heuristic_lands_on_flat_ground_and_random_actions_almost_never_land():
+    (ret, length, last, ending), n = batch_runs(False, 200, 500, roughness=0.0)
+    landed = ending["landed"]
+    h, r = slice(0, n), slice(n, None)
+    assert landed[h].mean() > 0.5, landed[h].mean()  # measured 0.76 (see RESULTS.md)
+    assert landed[r].mean() < 0.02 and ret[r].mean() < ret[h].mean() - 300
+    # Terminal rewards replace the shaping: +150 for a landing, -200 for a crash or leaving.
+    np.testing.assert_array_equal(last[landed], 150.0)
+    bad = ending["crashed"] | ending["out_of_bounds"]
+    assert bad[r].mean() > 0.9
+    np.testing.assert_array_equal(last[bad & ~landed], -200.0)
+    # Every episode ended by one of the four rules or the 1000-step limit.
+    ended = landed | bad | ending["asleep_elsewhere"] | (length >= 1000)
+    assert ended.all()
+
+
+def test_continuous_heuristic_lands_on_rough_ground_sometimes():
+    (ret, length, last, ending), _ = batch_runs(True, 100, 0, roughness=1.0)
+    # A heuristic blind to the terrain still lands often; hills between it and the flag crash it.
+    assert 0.1 < ending["landed"].mean() < 0.95 and ending["crashed"].mean() < 0.3
+
+
+@pytest.mark.parametrize("lookahead", [3])
+def test_lookahead_sees_the_terrain_ahead(lookahead):
+    params = PARAMS.replace(lookahead=lookahead)
+    env = mars.MarsLander()
+    obs, state = env.reset(KEYS[3], params)
+    assert obs.shape == (8 + lookahead,)
+    px, py = ph.hull_origin(scene_of(params), state.physics.bodies.c[0], state.physics.bodies.a[0])
+    direction = 1.0 if float(state.physics.bodies.v[0, 0]) >= 0 else -1.0
+    x_ahead = float(px) + direction * params.lookahead_spacing
+    h = np.interp(x_ahead, np.asarray(terrain_x(params)), np.asarray(state.terrain_y))
+    np.testing.assert_allclose(float(obs[8]), (h - float(py)) / (params.height / 2), atol=1e-5)
+    assert (np.asarray(obs[8:]) < 0).all()  # the ground is below the spawn
+
+
+def test_render_shows_one_flag_on_rough_ground():
+    from envs.lander import render
+
+    env = mars.MarsLander()
+    _, state = env.reset(KEYS[5], PARAMS)
+    frame = np.asarray(jax.jit(lambda s: render.render(s, PARAMS))(state))
+    yellow = (frame == np.array([204, 204, 0], np.uint8)).all(-1)
+    ys, xs = np.nonzero(yellow)
+    ppm = 600 / PARAMS.width
+    fx = float(state.flag[0]) * ppm
+    assert yellow.sum() > 20 and xs.min() >= fx - 2 and xs.max() <= fx + 30  # one pennant
+    # The ground line is not flat: the white boundary's row varies across columns.
+    ground_row = (frame[..., 0] == 255).argmax(0)
+    assert np.ptp(ground_row) > 40
