@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import math
+
 import jax
 import jax.numpy as jnp
 from flax import struct
 
-_LOG_2PI_E = 1.0 + jnp.log(2 * jnp.pi)
+_LOG_2PI_E = 1.0 + math.log(2 * math.pi)  # a Python float: no JAX backend at import
 
 
 @struct.dataclass

@@ -9,13 +9,15 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from envs.lander import physics as ph
 from envs.lander.lunar_lander import scene_of, terrain_x
 
-FILL = jnp.array([128, 102, 230], jnp.uint8)
-OUTLINE = jnp.array([77, 77, 128], jnp.uint8)
-FLAG = jnp.array([204, 204, 0], jnp.uint8)
-FLAME = jnp.array([255, 140, 40], jnp.uint8)
+# numpy constants: importing this module starts no JAX backend (jax.distributed needs that)
+FILL = np.array([128, 102, 230], np.uint8)
+OUTLINE = np.array([77, 77, 128], np.uint8)
+FLAG = np.array([204, 204, 0], np.uint8)
+FLAME = np.array([255, 140, 40], np.uint8)
 
 
 def _inside_convex(px, py, poly):
