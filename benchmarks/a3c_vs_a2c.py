@@ -11,12 +11,13 @@ one averaged gradient per round, A3C applies K gradients one after another.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from common import write_json  # noqa: E402
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
@@ -89,9 +90,7 @@ def main(argv=None):
                   f"{r['staleness_mean']:>11.1f}  {r['eval_return_per_seed']}", flush=True)
         a3c_r, a2c_r = results["runs"][-2], results["runs"][-1]
         print(f"{env_id:<14}a3c/a2c steps/s ratio {a3c_r['steps_per_s'] / a2c_r['steps_per_s']:.3f}")
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(results, f, indent=2)
+    write_json(args.json, results)
     return results
 
 

@@ -13,12 +13,13 @@ from __future__ import annotations
 
 import argparse
 import functools
-import json
 import os
 import sys
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from common import write_json  # noqa: E402
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
@@ -160,9 +161,7 @@ def main(argv=None):
                   + f"; ours best / gymnasium single = {best / gym1['steps_per_s']:.3g}")
     if not any(r["gymnax"] for r in results["rows"]):
         print("note: gymnax is not installed; its columns are empty")
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(results, f, indent=2)
+    write_json(args.json, results)
     return results
 
 

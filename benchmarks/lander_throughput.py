@@ -15,12 +15,13 @@ from __future__ import annotations
 
 import argparse
 import functools
-import json
 import os
 import sys
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from common import write_json  # noqa: E402
 
 import jax
 import jax.numpy as jnp
@@ -97,11 +98,7 @@ def main(argv=None):
                 print(f"{env_id:<26}{mode:>7}{n:>8}{ours['steps_per_s']:>11.3g}"
                       f"{(r1 or float('nan')):>10.1f}{(rv or float('nan')):>10.1f}"
                       f"{ours['compile_s']:>10.1f}{ours['finite']!s:>7}", flush=True)
-    if args.json:
-        tmp = args.json + ".tmp"
-        with open(tmp, "w") as f:
-            json.dump(results, f, indent=2)
-        os.replace(tmp, args.json)
+    write_json(args.json, results)
     return results
 
 

@@ -8,8 +8,9 @@ stored as their raw key data and rebuilt on restore, so a resumed run continues 
 
 Deviation from the design's "orbax": flax's msgpack serialisation of the state pytree plus an
 atomic rename does all this in a few lines with no background threads; orbax's async writer
-brings more machinery than one process on one host needs. Sharded multi-host checkpoints are the
-scale-out issue's business.
+brings more machinery than one process on one host needs. Sharded states (`jaxrl.sharding`) are
+gathered to host numpy first (a collective every process joins) and written by process 0 only,
+so a checkpoint restores onto any device or process count.
 """
 
 from __future__ import annotations
@@ -26,21 +27,27 @@ _NAME = re.compile(r"ckpt_(\d+)\.msgpack$")
 
 
 def _to_host(tree):
-    """Typed PRNG keys -> their key data; everything -> numpy."""
+    """Typed PRNG keys -> their key data; everything -> numpy (gathered over processes)."""
+    from jaxrl.sharding import to_host
+
     def leaf(x):
         if isinstance(x, jax.Array) and jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key):
-            return np.asarray(jax.random.key_data(x))
-        return np.asarray(x)
+            return to_host(jax.random.key_data(x))
+        return to_host(x)
 
     return jax.tree.map(leaf, tree)
 
 
 def save(directory: str, chunk: int, states, keep: int = 3) -> str:
-    """Write `states` as the checkpoint after `chunk` (0-based); keep the newest `keep`."""
-    os.makedirs(directory, exist_ok=True)
+    """Write `states` as the checkpoint after `chunk` (0-based); keep the newest `keep`. Every
+    process calls it (the gather is collective); process 0 writes."""
     path = os.path.join(directory, f"ckpt_{chunk:07d}.msgpack")
+    host = _to_host(states)
+    if jax.process_index() != 0:
+        return path
+    os.makedirs(directory, exist_ok=True)
     tmp = path + ".tmp"
-    data = serialization.msgpack_serialize(serialization.to_state_dict(_to_host(states)))
+    data = serialization.msgpack_serialize(serialization.to_state_dict(host))
     with open(tmp, "wb") as f:
         if os.environ.get("JAXRL_CRASH_IN_CHECKPOINT") == str(chunk):  # fault injection (tests)
             f.write(data[: len(data) // 2])

@@ -37,12 +37,19 @@ DEFAULT_ENV = "CartPole-v1"
 PRESETS: dict[tuple[str, str], dict[str, Any]] = {
     ("ppo", "CartPole-v1"): {"total_steps": 200_000},
     ("a2c", "CartPole-v1"): {"total_steps": 500_000, "lr": 1e-3},
-    ("reinforce", "CartPole-v1"): {"total_steps": 500_000, "lr": 1e-2},
+    ("reinforce", "CartPole-v1"): {"total_steps": 500_000, "lr": 5e-3},
     ("a2c", "Acrobot-v1"): {"total_steps": 500_000, "lr": 1e-3},
     ("a3c", "CartPole-v1"): {"total_steps": 500_000, "lr": 5e-4, "optimizer": "adam"},
     ("dqn", "CartPole-v1"): {"total_steps": 80_000, "gradient_steps": 4, "target_update_period": 125,
                              "batch_size": 64, "loss": "mse", "hidden": (128, 128),
                              "lr": 5e-4, "exploration_fraction": 0.2, "eps_end": 0.01},
+    # rl-zoo's settings, with its env-step periods turned into updates of num_envs steps.
+    ("dqn", "Acrobot-v1"): {"total_steps": 100_000, "gradient_steps": 4, "target_update_period": 63,
+                            "hidden": (256, 256), "lr": 6.3e-4, "exploration_fraction": 0.12,
+                            "eps_end": 0.1},
+    ("dqn", "MountainCar-v0"): {"total_steps": 120_000, "gradient_steps": 2, "buffer_size": 10_000,
+                                "target_update_period": 150, "hidden": (256, 256), "lr": 4e-3,
+                                "gamma": 0.98, "exploration_fraction": 0.2, "eps_end": 0.07},
     ("ddpg", "Pendulum-v1"): {"total_steps": 20_000},
     ("ppo", "Pendulum-v1"): {"total_steps": 200_000, "num_envs": 16, "rollout_len": 256,
                              "num_epochs": 10, "num_minibatches": 32, "gamma": 0.95, "lr": 1e-3},
@@ -67,6 +74,7 @@ class RunConfig:
     checkpoint_every: int = 5  # chunks between checkpoints (and always after the last chunk)
     keep_checkpoints: int = 3
     sweep: dict = dataclasses.field(default_factory=dict)  # {float hyper-parameter: [values]}
+    devices: str = "1"  # "all" or N: shard runs (or one run's envs) over N devices
     out: str | None = None
 
 
@@ -91,6 +99,10 @@ def make_env(run: RunConfig):
         raise ConfigError(str(e)) from None
 
 
+# Integer hyper-parameters whose 0 means "not set, use the other option" (see their --help).
+ZERO_MEANS_UNSET = ("exploration_steps",)
+
+
 def validate(run: RunConfig, algo_cfg) -> None:
     """Raise ConfigError (one line) for anything that cannot run."""
     algo_module(run.algo)
@@ -100,6 +112,21 @@ def validate(run: RunConfig, algo_cfg) -> None:
             raise ConfigError(f"--{name.replace('_', '-')} must be positive, got {getattr(run, name)}")
     if run.total_steps is not None and run.total_steps <= 0:
         raise ConfigError(f"--total-steps must be positive, got {run.total_steps}")
+    from jaxrl import sharding
+
+    try:
+        n_devices = len(sharding.devices(run.devices))
+    except sharding.ShardingError as e:
+        raise ConfigError(str(e)) from None
+    runs = run.num_seeds
+    for values in run.sweep.values():
+        runs *= max(len(values), 1)
+    if n_devices > 1 and runs > 1 and runs % n_devices:
+        raise ConfigError(f"--devices {run.devices}: {runs} runs do not split evenly over "
+                          f"{n_devices} devices")
+    if n_devices > 1 and runs == 1 and getattr(algo_cfg, "num_envs", n_devices) % n_devices:
+        raise ConfigError(f"--devices {run.devices}: one run's {algo_cfg.num_envs} envs do not "
+                          f"split evenly over {n_devices} devices")
     for name in ("chunk_updates", "checkpoint_every"):
         if getattr(run, name) < 0:
             raise ConfigError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(run, name)}")
@@ -117,7 +144,9 @@ def validate(run: RunConfig, algo_cfg) -> None:
         flag = "--" + f.name.replace("_", "-")
         if isinstance(value, bool):
             continue
-        if isinstance(value, int) and value <= 0:
+        if isinstance(value, int) and f.name in ZERO_MEANS_UNSET and value < 0:
+            raise ConfigError(f"{flag} must be >= 0 (0: unset), got {value}")
+        if isinstance(value, int) and f.name not in ZERO_MEANS_UNSET and value <= 0:
             raise ConfigError(f"{flag} must be positive, got {value}")
         if isinstance(value, float):
             if value != value or value in (float("inf"), float("-inf")):

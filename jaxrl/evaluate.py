@@ -1,13 +1,5 @@
-"""Greedy evaluation episodes and per-env success definitions.
-
-Success, per env (written in the README too):
-  CartPole-v1               the episode reaches the 500-step limit (return 500)
-  Acrobot-v1                the goal is reached (terminated) before the 500-step limit
-  MountainCar-v0            the flag is reached (terminated) before the 200-step limit
-  MountainCarContinuous-v0  the flag is reached (terminated) before the 999-step limit
-  Pendulum-v1               episode return >= -200
-  LunarLander-v3 (both)     episode return >= 200 (gymnasium's reward_threshold)
-"""
+"""Greedy evaluation episodes and their success rate (the rules: `jaxrl.success`), and
+`python -m jaxrl.evaluate RUN_DIR`."""
 
 from __future__ import annotations
 
@@ -19,6 +11,7 @@ from flax import struct
 
 from envs.core import Env, EnvParams
 from envs.wrappers import ClipAction
+from jaxrl.success import success_fn
 
 
 @struct.dataclass
@@ -30,15 +23,8 @@ class EpisodeResult:
 
 def success(env_id: str, result: EpisodeResult, max_steps: int):
     """Per-episode success flags under the env's definition (None if the env has none)."""
-    if env_id == "CartPole-v1":
-        return result.lengths >= max_steps
-    if env_id in ("Acrobot-v1", "MountainCar-v0", "MountainCarContinuous-v0"):
-        return result.terminated
-    if env_id == "Pendulum-v1":
-        return result.returns >= -200.0
-    if env_id in ("LunarLander-v3", "LunarLanderContinuous-v3"):
-        return result.returns >= 200.0
-    return None
+    fn = success_fn(env_id, max_steps)
+    return None if fn is None else fn(result.returns, result.lengths, result.terminated)
 
 
 def run_episodes(env: Env, env_params: EnvParams, act, policy_params, key, num_episodes: int,

@@ -32,7 +32,8 @@ class CSVLogger:
             row = [info.index, info.env_steps, f"{info.wall_time:.3f}", s]
             for n in self.columns[4:]:
                 v = np.asarray(info.metrics.get(n, np.nan), np.float64).reshape(-1)
-                row.append(f"{v[s] if v.size > 1 else v[0]:.6g}")
+                x = v[s] if v.size > 1 else v[0]
+                row.append(str(int(x)) if float(x).is_integer() and abs(x) < 2**53 else f"{x:.6g}")
             writer.writerow(row)
         self._file.flush()
 
@@ -125,3 +126,64 @@ class Progress:
     def close(self):
         if self.bar is not None:
             self.bar.close()
+
+
+class TrainingSuccess:
+    """Host side, first among the chunk callbacks: the training-time success report per seed.
+
+    Each chunk's metrics carry the first episodes' success flags in the order they finished
+    (`jaxrl.rollout.episode_metrics`); this turns them into the cumulative columns
+    `train_episodes`, `first_success_episode` (1-based; NaN until one succeeds) and
+    `successes_first_100` / `success_ratio_first_100` (over the first 100 training episodes, or
+    those finished so far). For envs without a success rule it only drops the raw metrics.
+    `resume_from` is the metrics.csv content of a resumed run's kept chunks."""
+
+    def __init__(self, num_runs: int, enabled: bool, resume_from: dict | None = None):
+        from jaxrl.rollout import EARLY_EPISODES
+
+        self.k = EARLY_EPISODES
+        self.enabled = enabled
+        self.seen = np.zeros(num_runs, np.int64)
+        self.first = np.zeros(num_runs, np.int64)  # 0: none yet
+        self.early_successes = np.zeros(num_runs, np.int64)
+        if enabled and resume_from and "train_episodes" in resume_from:
+            last = lambda name: np.nan_to_num(resume_from[name][-1]).astype(np.int64)  # noqa: E731
+            self.seen, self.first = last("train_episodes"), last("first_success_episode")
+            self.early_successes = last("successes_first_100")
+
+    def __call__(self, info, states=None):
+        from jaxrl.rollout import NO_SUCCESS
+
+        m = info.metrics
+        seq, valid = m.pop("success_seq", None), m.pop("success_seq_valid", None)
+        first_rank = m.pop("first_success_rank", None)
+        if not self.enabled or seq is None:
+            m.pop("successes", None)
+            return
+        seq, valid = np.asarray(seq, bool), np.asarray(valid, bool)
+        first_rank = np.asarray(first_rank, np.int64)
+        found = (self.first == 0) & (first_rank < NO_SUCCESS)
+        self.first = np.where(found, self.seen + first_rank + 1, self.first)
+        early_seen = np.minimum(self.seen, self.k)
+        for s in range(len(self.seen)):
+            take = min(self.k - int(early_seen[s]), int(valid[s].sum()))
+            self.early_successes[s] += int(seq[s, :take].sum())
+        self.seen = self.seen + np.asarray(m["episodes"], np.int64)
+        early_n = np.minimum(self.seen, self.k)
+        m["train_episodes"] = self.seen.copy()
+        m["first_success_episode"] = np.where(self.first > 0, self.first, np.nan)
+        m["successes_first_100"] = self.early_successes.copy()
+        with np.errstate(invalid="ignore", divide="ignore"):
+            m["success_ratio_first_100"] = np.where(early_n > 0, self.early_successes / early_n,
+                                                    np.nan)
+
+    def summary(self) -> dict:
+        if not self.enabled:
+            return {"train_first_success_episode_per_seed": None,
+                    "train_success_ratio_first_100_per_seed": None}
+        early_n = np.maximum(np.minimum(self.seen, self.k), 1)
+        return {
+            "train_first_success_episode_per_seed": [int(x) if x > 0 else None for x in self.first],
+            "train_success_ratio_first_100_per_seed": [round(float(x), 4) for x in
+                                                       self.early_successes / early_n],
+        }

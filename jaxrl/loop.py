@@ -23,6 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxrl.agents.common import Algorithm, hyperparams
+from jaxrl.sharding import to_host
 
 # Metric names that are added over a chunk rather than averaged.
 SUMMED = ("episodes", "return_sum", "length_sum", "successes")
@@ -31,7 +32,15 @@ SUMMED = ("episodes", "return_sum", "length_sum", "successes")
 def reduce_metrics(stacked: dict) -> dict:
     """[updates, ...] metrics of one chunk -> one value per metric."""
     out = {}
+    if "success_seq" in stacked:
+        from jaxrl.rollout import compose_episode_order
+
+        out["success_seq"], out["success_seq_valid"], out["first_success_rank"] = \
+            compose_episode_order(stacked["episodes"], stacked["success_seq"],
+                                  stacked["success_seq_valid"], stacked["first_success_rank"])
     for name, value in stacked.items():
+        if name in out:
+            continue
         if name in SUMMED or name.endswith("_sum"):
             out[name] = jnp.sum(value, axis=0)
         elif name.endswith("_max"):
@@ -79,8 +88,12 @@ class Trainer:
         return self.algo.steps_per_update * self.updates_per_chunk
 
 
-def make_train(algo: Algorithm, num_seeds: int = 1, updates_per_chunk: int = 10) -> Trainer:
-    """Jitted init and chunk functions for `num_seeds` independent runs in one program."""
+def make_train(algo: Algorithm, num_seeds: int = 1, updates_per_chunk: int = 10,
+               state_sharding=None) -> Trainer:
+    """Jitted init and chunk functions for `num_seeds` independent runs in one program.
+
+    `state_sharding` (a pytree of shardings for the states, `jaxrl.sharding.state_shardings`)
+    pins the chunk's input and output states to it; XLA partitions the program over the mesh."""
     counter = [0]
 
     def chunk_one(state):
@@ -108,7 +121,9 @@ def make_train(algo: Algorithm, num_seeds: int = 1, updates_per_chunk: int = 10)
         updates_per_chunk=updates_per_chunk,
         init=init,
         init_batch=init_batch,
-        chunk=jax.jit(chunk, donate_argnums=0),
+        chunk=jax.jit(chunk, donate_argnums=0) if state_sharding is None else
+        jax.jit(chunk, donate_argnums=0, in_shardings=(state_sharding,),
+                out_shardings=(state_sharding, None)),
         trace_counter=counter,
     )
 
@@ -166,7 +181,7 @@ def run(
     history = []
     for i in range(start_chunk, num_chunks):
         states, metrics = trainer.chunk(states)
-        metrics = finish_metrics(jax.device_get(metrics))
+        metrics = finish_metrics(jax.tree.map(to_host, metrics))
         info = ChunkInfo(
             index=i,
             num_chunks=num_chunks,

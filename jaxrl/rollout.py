@@ -15,6 +15,7 @@ from flax import struct
 
 from envs.core import Box, Discrete, Env, EnvParams
 from envs.wrappers import ClipAction, EpisodeStats
+from jaxrl.success import success_fn
 
 
 class VecEnv:
@@ -31,6 +32,9 @@ class VecEnv:
             raise TypeError(f"unsupported action space {self.action_space}")
         self.obs_shape = self.observation_space.shape
         self.action_dim = self.action_space.n if self.discrete else self.action_space.shape[0]
+        rule = success_fn(getattr(env, "id", ""), params.max_steps_in_episode)
+        self.has_success = rule is not None
+        self.episode_success = rule or (lambda ret, length, term: jnp.zeros_like(term))
 
     def reset(self, key):
         keys = jax.random.split(key, self.num_envs)
@@ -57,6 +61,7 @@ class Transition:
     episode_done: jax.Array  # [T, N]
     episode_return: jax.Array  # [T, N], the finished episode's return where episode_done
     episode_length: jax.Array  # [T, N]
+    episode_success: jax.Array  # [T, N] the finished episode met the env's success rule
 
 
 @struct.dataclass
@@ -89,17 +94,50 @@ def rollout(vec_env: VecEnv, policy_fn: PolicyFn, carry: EnvCarry, key, num_step
             episode_done=info["episode_done"],
             episode_return=info["episode_return"],
             episode_length=info["episode_length"],
+            episode_success=info["episode_done"] & vec_env.episode_success(
+                info["episode_return"], info["episode_length"], term),
         )
         return EnvCarry(env_state, obs), tr
 
     return jax.lax.scan(body, carry, jax.random.split(key, num_steps))
 
 
+# The training-time success report covers the first EARLY_EPISODES episodes of a run.
+EARLY_EPISODES = 100
+NO_SUCCESS = 2**30  # rank of "no successful episode" (an int32 that min() ignores)
+
+
 def episode_metrics(traj: Transition) -> dict:
-    """Sums over the finished episodes of a trajectory (the loop turns them into means)."""
+    """Sums over the finished episodes of a trajectory (the loop turns them into means), and the
+    order in which they finished: episodes are ranked by step, then by env index. `success_seq`
+    holds the success flags of the first EARLY_EPISODES of them (`success_seq_valid` marks the
+    filled slots); `first_success_rank` is the rank of the first successful one (NO_SUCCESS if
+    none). `compose_episode_order` joins these over consecutive updates."""
     done = traj.episode_done.astype(jnp.float32)
+    flat_done = traj.episode_done.reshape(-1)
+    flat_success = traj.episode_success.reshape(-1) & flat_done
+    rank = jnp.cumsum(flat_done) - 1  # the rank of each finished episode
+    slot = jnp.where(flat_done & (rank < EARLY_EPISODES), rank, EARLY_EPISODES)  # OOB: dropped
+    seq = jnp.zeros(EARLY_EPISODES, bool).at[slot].set(flat_success, mode="drop")
+    valid = jnp.arange(EARLY_EPISODES) < jnp.sum(flat_done)
     return {
         "episodes": jnp.sum(done),
         "return_sum": jnp.sum(done * traj.episode_return),
         "length_sum": jnp.sum(done * traj.episode_length),
+        "successes": jnp.sum(flat_success),
+        "success_seq": seq,
+        "success_seq_valid": valid,
+        "first_success_rank": jnp.min(jnp.where(flat_success, rank, NO_SUCCESS)).astype(jnp.int32),
     }
+
+
+ORDER_METRICS = ("success_seq", "success_seq_valid", "first_success_rank")
+
+
+def compose_episode_order(episodes, seq, valid, first_rank):
+    """Join the episode-order metrics of consecutive updates [U, ...] into one update's: the
+    first EARLY_EPISODES finished episodes in order, and the first success's overall rank."""
+    offsets = jnp.cumsum(episodes) - episodes  # episodes finished before each update
+    order = jnp.argsort(~valid.reshape(-1), stable=True)[:EARLY_EPISODES]
+    ranks = jnp.where(first_rank < NO_SUCCESS, offsets.astype(jnp.int32) + first_rank, NO_SUCCESS)
+    return seq.reshape(-1)[order], valid.reshape(-1)[order], jnp.min(ranks)

@@ -46,8 +46,13 @@ RUN_FLAGS = {
     "checkpoint_every": (int, "chunks between checkpoints of the full training state "
                               "(one is always written after the last chunk; 0: only then)"),
     "keep_checkpoints": (int, "how many of the newest checkpoints to keep"),
+    "devices": (str, "'all' or N: shard the seeds (or one seed's envs) over that many devices "
+                     "with jax.sharding"),
     "out": (str, "run folder (default runs/<env>_<algo>_<time>)"),
 }
+# Several processes (hosts): jax.distributed; also read from JAX_COORDINATOR_ADDRESS,
+# JAX_NUM_PROCESSES and JAX_PROCESS_ID.
+DISTRIBUTED_FLAGS = ("--coordinator", "--num-processes", "--process-id")
 
 
 def _parse_value(text: str):
@@ -102,6 +107,10 @@ def build_parser(algo: str) -> argparse.ArgumentParser:
     run.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR from its "
                      "last checkpoint to its original budget (no other flags but --quiet)")
     run.add_argument("--quiet", action="store_true", help="no progress bar, only the summary")
+    run.add_argument("--coordinator", metavar="HOST:PORT", help="multi-host: the address of "
+                     "process 0, for jax.distributed (or JAX_COORDINATOR_ADDRESS)")
+    run.add_argument("--num-processes", type=int, help="multi-host: how many processes")
+    run.add_argument("--process-id", type=int, help="multi-host: this process's index")
     run.add_argument("--list-envs", action="store_true", help="print the env ids and exit")
     hp = p.add_argument_group(f"{algo} hyper-parameters")
     for f in dataclasses.fields(cfg_cls):
@@ -127,10 +136,11 @@ def parse_args(argv: list[str]) -> tuple[RunConfig, object, dict]:
     file_values: dict = {}
     resume = getattr(known, "resume", None)
     if resume:
-        others = [a for a in argv if a.startswith("--") and a not in ("--resume", "--quiet")
-                  and not a.startswith("--resume=")]
+        allowed = ("--resume", "--quiet", "--devices", *DISTRIBUTED_FLAGS)
+        others = [a for a in argv if a.startswith("--") and a.split("=")[0] not in allowed]
         if others:
-            raise ConfigError(f"--resume takes no other flags than --quiet, got {others[0]}")
+            raise ConfigError(f"--resume takes no other flags than --quiet, --devices and the "
+                              f"multi-host ones, got {others[0]}")
         if not os.path.isfile(os.path.join(resume, "config.json")):
             raise ConfigError(f"--resume {resume}: no config.json there, so no run to resume")
         known.config = os.path.join(resume, "config.json")
@@ -210,6 +220,10 @@ def parse_args(argv: list[str]) -> tuple[RunConfig, object, dict]:
             raise ConfigError("--tensorboard needs tensorboardX: pip install tensorboardX") from None
     if resume:
         run.out = resume
+        if "devices" in args:  # a checkpoint restores onto another device count
+            run.devices = args["devices"]
+    extra["distributed"] = {k: args[k] for k in ("coordinator", "num_processes", "process_id")
+                            if k in args}
     return run, algo_cfg, extra
 
 
@@ -300,11 +314,12 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
     import jax
     import numpy as np
 
-    from jaxrl import checkpoint, evaluate, loop, plots
+    from jaxrl import checkpoint, evaluate, loop, plots, sharding
     from jaxrl.logging import (
         CSVLogger,
         Progress,
         TensorBoardLogger,
+        TrainingSuccess,
         read_metrics,
         truncate_metrics,
     )
@@ -320,6 +335,8 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
               f"env steps, {num_chunks} chunks of {updates_per_chunk} updates"
               + (f" -> {out_dir}" if out_dir else ""), flush=True)
 
+    main_process = jax.process_index() == 0  # writes the run folder; every process trains
+    quiet = quiet or not main_process
     t0 = time.perf_counter()
     states = trainer.init(jax.random.key(run.seed), hp, seeds_per_member=run.num_seeds)
     start_chunk = 0
@@ -330,16 +347,32 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
         start_chunk = checkpoint.chunk_of(latest) + 1
         if not quiet:
             print(f"resuming from {latest} (chunk {start_chunk} of {num_chunks})", flush=True)
-    if ckpt_dir:  # before any compute is spent: a full disk is a clear error, not a crash
+    mesh = sharding.make_mesh(run.devices)
+    if mesh.devices.size > 1:
+        shardings = sharding.state_shardings(states, mesh, num_runs,
+                                             getattr(algo_cfg, "num_envs", None))
+        states = sharding.shard(states, shardings)
+        trainer = loop.make_train(algo, num_runs, updates_per_chunk, state_sharding=shardings)
+    if ckpt_dir and main_process:  # before any compute: a full disk is a clear error
         checkpoint.check_space(ckpt_dir, states, run.keep_checkpoints)
-    if out_dir:  # rows written after the checkpoint (a crash) are replayed, not duplicated
-        truncate_metrics(os.path.join(out_dir, "metrics.csv"), start_chunk)
+    kept = None
+    metrics_csv = os.path.join(out_dir, "metrics.csv") if out_dir else None
+    if out_dir and main_process:  # rows after the checkpoint (a crash) are replayed, not doubled
+        os.makedirs(out_dir, exist_ok=True)
+        truncate_metrics(metrics_csv, start_chunk)
+    if out_dir and start_chunk and os.path.exists(metrics_csv):
+        kept = read_metrics(metrics_csv)
     compile_s = trainer.compile(states)
     t_run = time.perf_counter()
-    callbacks = [non_finite_guard(algo, ckpt_dir)]  # first: nothing bad is logged or saved
-    csv_logger = CSVLogger(os.path.join(out_dir, "metrics.csv")) if out_dir else None
+    has_rule = evaluate.success_fn(run.env, env_params.max_steps_in_episode) is not None
+    training_success = TrainingSuccess(num_runs, has_rule, resume_from=kept)
+    # The non-finite guard first: nothing bad is logged or saved. Then the success report, which
+    # turns the raw episode-order metrics into columns for the loggers.
+    callbacks = [non_finite_guard(algo, ckpt_dir), training_success]
+    csv_logger = CSVLogger(metrics_csv) if out_dir and main_process else None
     if csv_logger:
         callbacks.append(csv_logger)
+    if out_dir:  # every process: the checkpoint's gather is collective
         every = run.checkpoint_every
 
         def save_checkpoint(info, states):
@@ -349,8 +382,8 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
         callbacks.append(save_checkpoint)
     progress = Progress(steps_per_seed, num_runs, quiet, desc=f"{run.algo} {run.env}")
     callbacks.append(progress)
-    tb = TensorBoardLogger(os.path.join(out_dir, "tensorboard")) if tensorboard and out_dir \
-        else None
+    tb = TensorBoardLogger(os.path.join(out_dir, "tensorboard")) \
+        if tensorboard and out_dir and main_process else None
     if tb:
         callbacks.append(tb)
     try:
@@ -369,6 +402,7 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
     result = evaluate.evaluate_seeds(
         algo, env, env_params, states, jax.random.key(run.seed + 1_000_003), run.eval_episodes
     )
+    result = jax.tree.map(sharding.to_host, result)  # gathered over processes
     returns = np.asarray(result.returns)  # [seeds, episodes]
     success = evaluate.success(run.env, result, int(env_params.max_steps_in_episode))
     summary = {
@@ -388,6 +422,7 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
         "eval_return_per_seed": [round(float(x), 3) for x in returns.mean(axis=1)],
         "eval_success_rate_per_seed": None if success is None
         else [round(float(x), 4) for x in np.asarray(success).mean(axis=1)],
+        **training_success.summary(),
     }
     if run.sweep:
         per_run = returns.mean(axis=1).reshape(len(members), run.num_seeds)
@@ -396,7 +431,7 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
              "eval_return_min": round(float(r.min()), 3), "eval_return_max": round(float(r.max()), 3)}
             for m, r in zip(members, per_run)
         ]
-    if out_dir and run.sweep:
+    if out_dir and run.sweep and main_process:
         import csv
 
         with open(os.path.join(out_dir, "sweep.csv"), "w", newline="") as f:
@@ -406,7 +441,7 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
         plots.sweep_curves(read_metrics(os.path.join(out_dir, "metrics.csv")), members,
                            run.num_seeds, os.path.join(out_dir, "sweep.png"),
                            title=f"{run.algo} on {run.env}")
-    if out_dir:
+    if out_dir and main_process:
         with open(os.path.join(out_dir, "summary.json"), "w") as f:
             json.dump(summary, f, indent=2)
         plots.learning_curve(read_metrics(os.path.join(out_dir, "metrics.csv")),
@@ -434,6 +469,13 @@ def report(summary: dict, out_dir: str | None) -> None:
     if summary["eval_success_rate_per_seed"] is not None:
         line += f", success rate {np.mean(summary['eval_success_rate_per_seed']):.0%}"
     print(line)
+    firsts = summary.get("train_first_success_episode_per_seed")
+    if firsts is not None:
+        hit = [f for f in firsts if f is not None]
+        first = f"{np.mean(hit):.1f} (mean of {len(hit)}/{len(firsts)} seeds)" if hit else "none"
+        ratio = np.mean(summary["train_success_ratio_first_100_per_seed"])
+        print(f"training: first successful episode {first}, success ratio over the first 100 "
+              f"episodes {ratio:.1%}")
     for m in summary.get("sweep", []):
         print("  " + "  ".join(f"{k}={v:g}" for k, v in m.items() if not k.startswith("eval_"))
               + f": mean return {m['eval_return_mean']:.1f} "
@@ -443,8 +485,30 @@ def report(summary: dict, out_dir: str | None) -> None:
         print(f"wrote {out_dir}/: config.json metrics.csv learning_curve.png summary.json{extra}")
 
 
+def _start_distributed(argv: list[str]) -> None:
+    """jax.distributed must start before anything touches a JAX backend."""
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--coordinator")
+    pre.add_argument("--num-processes", type=int)
+    pre.add_argument("--process-id", type=int)
+    known, _ = pre.parse_known_args(argv)
+    if known.coordinator or os.environ.get("JAX_COORDINATOR_ADDRESS"):
+        from jaxrl import sharding
+
+        sharding.initialize(known.coordinator, known.num_processes, known.process_id)
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
+    try:
+        _start_distributed(argv)
+    except (ValueError, RuntimeError) as e:
+        print(f"jaxrl.train: error: cannot start jax.distributed: {str(e).splitlines()[0]}",
+              file=sys.stderr)
+        return 2
+    import jax
+
+    main_process = jax.process_index() == 0
     try:
         run, algo_cfg, extra = parse_args(argv)
         if extra["list_envs"]:
@@ -453,11 +517,13 @@ def main(argv: list[str] | None = None) -> int:
             print("\n".join(envs.list_envs()))
             return 0
         validate(run, algo_cfg)
-        out_dir = run.out if extra["resume"] else prepare_out_dir(run)
+        if jax.process_count() > 1 and not run.out:
+            raise ConfigError("several processes need one --out folder for all of them")
+        out_dir = run.out if extra["resume"] or not main_process else prepare_out_dir(run)
     except ConfigError as e:
         print(f"jaxrl.train: error: {e}", file=sys.stderr)
         return 2
-    if not extra["resume"]:
+    if not extra["resume"] and main_process:
         os.makedirs(out_dir, exist_ok=True)
         tmp = os.path.join(out_dir, "config.json.tmp")
         with open(tmp, "w") as f:
@@ -478,7 +544,8 @@ def main(argv: list[str] | None = None) -> int:
             shutil.rmtree(out_dir, ignore_errors=True)
         print(f"jaxrl.train: error: {e}", file=sys.stderr)
         return 2
-    report(summary, out_dir)
+    if main_process:
+        report(summary, out_dir)
     return 0
 
 

@@ -35,3 +35,13 @@ def test_lander_throughput_quick():
     (row,) = results["rows"]
     assert row["ours"]["steps_per_s"] > 0 and row["ours"]["finite"]
     assert results["gymnasium"]["LunarLander-v3"]["single"]["steps_per_s"] > 0
+
+
+def test_classic_control_quick():
+    import classic_control
+
+    results = classic_control.main(["--quick", "--pairs", "CartPole-v1"])
+    (row,) = results["rows"]
+    assert row["env"] == "CartPole-v1" and row["seeds"] == 2
+    assert 0.0 <= row["eval_success_median"] <= 1.0 and row["train_s_with_compile"] > 0
+    assert 0.0 <= row["ratio_first_100_median"] <= 1.0

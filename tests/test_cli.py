@@ -27,6 +27,11 @@ def test_default_run_solves_cartpole_and_writes_the_run_folder(tmp_path):
     assert summary["algo"] == "ppo" and summary["env"] == "CartPole-v1"
     assert summary["compiles"] == 1
     assert summary["eval_return_mean"] >= 475, summary
+    # The training-time success report (CartPole: an episode that reaches 500 steps).
+    (first,) = summary["train_first_success_episode_per_seed"]
+    (ratio,) = summary["train_success_ratio_first_100_per_seed"]
+    assert first is not None and first >= 1 and 0.0 <= ratio <= 1.0
+    assert "training: first successful episode" in p.stdout
 
     # The saved config re-runs the same run, bit for bit (CPU), into another folder.
     again = tmp_path / "again"
@@ -38,6 +43,16 @@ def test_default_run_solves_cartpole_and_writes_the_run_folder(tmp_path):
     rows1 = [r.split(",")[4:] for r in (out / "metrics.csv").read_text().splitlines()]
     rows2 = [r.split(",")[4:] for r in (again / "metrics.csv").read_text().splitlines()]
     assert rows1 == rows2  # identical metrics, chunk by chunk (wall-clock columns excluded)
+
+
+def test_off_policy_defaults_run_from_the_command_line(tmp_path):
+    # DQN's default exploration_steps is 0 ("use the fraction"): it must not be refused.
+    p = cli("--quiet", "--algo", "dqn", "--total-steps", "3000", "--eval-episodes", "2",
+            "--out", str(tmp_path / "r"))
+    assert p.returncode == 0, p.stderr
+    header = (tmp_path / "r" / "metrics.csv").read_text().splitlines()[0].split(",")
+    assert {"train_episodes", "first_success_episode", "success_ratio_first_100"} <= set(header)
+    assert "success_seq" not in header
 
 
 def test_eight_seeds_compile_once(tmp_path):
@@ -106,6 +121,9 @@ BAD = [
     ["--algo", "a3c", "--optimizer", "lion"],
     ["--sweep", "lr=1e-3,1e-3"],  # duplicate members
     ["--algo", "dqn", "--eps-start", "1.5"],
+    ["--algo", "dqn", "--exploration-steps", "-5"],
+    ["--devices", "2"],  # this test machine's process sees one CPU device
+    ["--devices", "many"],
     ["--algo", "dqn", "--eps-end", "-0.1"],
     ["--algo", "dqn", "--exploration-fraction", "2"],
     ["--algo", "dqn", "--tau", "1.5"],

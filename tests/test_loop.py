@@ -83,7 +83,85 @@ def test_reinforce_returns_are_complete_only_inside_finished_episodes():
         reward=jnp.ones((5, 1)), terminated=done, truncated=jnp.zeros((5, 1), bool),
         next_obs=jnp.zeros((5, 1, 1)), log_prob=jnp.zeros((5, 1)), episode_done=done,
         episode_return=jnp.zeros((5, 1)), episode_length=jnp.zeros((5, 1), jnp.int32),
+        episode_success=jnp.zeros((5, 1), bool),
     )
     returns, complete = reinforce.monte_carlo_returns(traj, 0.5)
     np.testing.assert_allclose(returns[:3, 0], [1 + 0.5 + 0.25, 1.5, 1.0])
     np.testing.assert_array_equal(complete[:, 0], [True, True, True, False, False])
+
+
+def _episodes(done, success):
+    done, success = jnp.asarray(done, bool), jnp.asarray(success, bool)
+    z = jnp.zeros(done.shape)
+    return Transition(obs=z[..., None], action=z.astype(jnp.int32), reward=z, terminated=done,
+                      truncated=z.astype(bool), next_obs=z[..., None], log_prob=z,
+                      episode_done=done, episode_return=z, episode_length=z.astype(jnp.int32),
+                      episode_success=success & done)
+
+
+def test_episodes_are_ranked_by_step_then_env_and_composed_over_updates():
+    from jaxrl.rollout import EARLY_EPISODES, NO_SUCCESS, compose_episode_order, episode_metrics
+
+    # [T=3, N=2]: episodes end at (t0, env1) fail, (t2, env0) success, (t2, env1) fail.
+    m1 = episode_metrics(_episodes([[0, 1], [0, 0], [1, 1]], [[0, 0], [0, 0], [1, 0]]))
+    assert int(m1["episodes"]) == 3 and int(m1["successes"]) == 1
+    np.testing.assert_array_equal(m1["success_seq"][:4], [False, True, False, False])
+    np.testing.assert_array_equal(m1["success_seq_valid"][:4], [True, True, True, False])
+    assert int(m1["first_success_rank"]) == 1 and m1["success_seq"].shape == (EARLY_EPISODES,)
+    m0 = episode_metrics(_episodes([[1, 0], [0, 1], [0, 0]], [[0, 0], [0, 0], [0, 0]]))
+    assert int(m0["first_success_rank"]) == NO_SUCCESS
+    # Two updates, m0 then m1: m1's episodes come after m0's two.
+    stacked = jax.tree.map(lambda a, b: jnp.stack([a, b]), m0, m1)
+    seq, valid, first = compose_episode_order(stacked["episodes"], stacked["success_seq"],
+                                              stacked["success_seq_valid"],
+                                              stacked["first_success_rank"])
+    np.testing.assert_array_equal(seq[:6], [False, False, False, True, False, False])
+    assert int(valid.sum()) == 5 and int(first) == 3
+    # The loop's chunk reduction does the same.
+    reduced = loop.reduce_metrics(stacked)
+    assert int(reduced["first_success_rank"]) == 3 and int(reduced["successes"]) == 1
+
+
+def test_training_success_counts_the_first_hundred_episodes_across_chunks_and_resumes():
+    from jaxrl.logging import TrainingSuccess
+    from jaxrl.rollout import EARLY_EPISODES, NO_SUCCESS
+
+    def chunk(n_episodes, successes_at):
+        seq = np.zeros((1, EARLY_EPISODES), bool)
+        for i in successes_at:
+            if i < EARLY_EPISODES:
+                seq[0, i] = True
+        valid = (np.arange(EARLY_EPISODES) < n_episodes)[None]
+        first = min(successes_at) if successes_at else NO_SUCCESS
+        return loop.ChunkInfo(0, 3, 0, 0.0, {"episodes": np.array([n_episodes]),
+                                             "successes": np.array([len(successes_at)]),
+                                             "success_seq": seq, "success_seq_valid": valid,
+                                             "first_success_rank": np.array([first])})
+
+    tracker = TrainingSuccess(1, enabled=True)
+    c1, c2, c3 = chunk(60, []), chunk(70, [10, 20, 45]), chunk(5, [0, 1, 2, 3, 4])
+    for c in (c1, c2):
+        tracker(c)
+    # First success: the 11th episode of chunk 2, i.e. episode 60 + 11 = 71 overall (1-based).
+    assert c2.metrics["first_success_episode"][0] == 71
+    # Of the first 100 episodes, chunk 2 contributes its first 40: successes at 10 and 20 only.
+    assert c2.metrics["successes_first_100"][0] == 2
+    assert c2.metrics["success_ratio_first_100"][0] == 0.02
+    assert "success_seq" not in c2.metrics and c2.metrics["train_episodes"][0] == 130
+    # Resumed from the kept rows, it goes on the same as the uninterrupted tracker.
+    rows = {k: np.array([[c2.metrics[k][0]]]) for k in
+            ("train_episodes", "first_success_episode", "successes_first_100")}
+    resumed = TrainingSuccess(1, enabled=True, resume_from=rows)
+    c3b = chunk(5, [0, 1, 2, 3, 4])
+    tracker(c3)
+    resumed(c3b)
+    assert c3.metrics["first_success_episode"][0] == c3b.metrics["first_success_episode"][0] == 71
+    assert c3.metrics["successes_first_100"][0] == c3b.metrics["successes_first_100"][0] == 2
+    assert tracker.summary() == resumed.summary() == {
+        "train_first_success_episode_per_seed": [71],
+        "train_success_ratio_first_100_per_seed": [0.02]}
+    # Without a success rule the raw metrics are dropped and nothing is added.
+    off = TrainingSuccess(1, enabled=False)
+    c = chunk(3, [1])
+    off(c)
+    assert set(c.metrics) == {"episodes"}

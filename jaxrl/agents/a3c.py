@@ -39,7 +39,14 @@ from jaxrl.agents.common import (
     hyperparams,
     make_optimizer,
 )
-from jaxrl.rollout import EnvCarry, VecEnv, episode_metrics, rollout
+from jaxrl.rollout import (
+    ORDER_METRICS,
+    EnvCarry,
+    VecEnv,
+    compose_episode_order,
+    episode_metrics,
+    rollout,
+)
 
 PULL_TIMINGS = ("after_push", "end_of_round")
 
@@ -182,10 +189,14 @@ def make(env, env_params, config: A3CConfig = A3CConfig(), total_steps: int | No
             )
             pulled_version = jnp.where(allowed, version, pulled_version)
 
-        summed = {k: jnp.sum(metrics[k]) for k in ("episodes", "return_sum", "length_sum")}
-        averaged = {k: jnp.mean(v) for k, v in metrics.items() if k not in summed}
+        summed = {k: jnp.sum(metrics[k])
+                  for k in ("episodes", "return_sum", "length_sum", "successes")}
+        # Episodes of one round are ordered by actor, then as each actor's rollout ranks them.
+        ordered = dict(zip(ORDER_METRICS, compose_episode_order(
+            metrics["episodes"], *(metrics[k] for k in ORDER_METRICS))))
+        averaged = {k: jnp.mean(v) for k, v in metrics.items() if k not in summed | ordered}
         staleness = staleness.astype(jnp.float32)
-        out = {**averaged, **summed, "staleness_mean": jnp.mean(staleness),
+        out = {**averaged, **summed, **ordered, "staleness_mean": jnp.mean(staleness),
                "staleness_max": jnp.max(staleness)}
         state = state.replace(
             params=params, opt_state=opt_state, local_params=local, env=env_carry,
