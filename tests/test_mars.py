@@ -86,46 +86,53 @@ def test_reset_observes_the_flag_and_free_fall_follows_gravity():
 
 def batch_runs(continuous: bool, n_heuristic: int, n_random: int, roughness: float):
     """One compiled batch: the retargeted heuristic on n_heuristic episodes, uniform random actions
-    on n_random. Returns per episode: return, length, final reward and the ending's info."""
+    on n_random; it stops when every episode has ended. Returns per episode: return, length,
+    final reward and the ending's info."""
     env = mars.MarsLanderContinuous() if continuous else mars.MarsLander()
     params = PARAMS.replace(roughness=roughness)
     space = env.action_space(params)
+    n = n_heuristic + n_random
+    use = jnp.arange(n) < n_heuristic
+    names = ("landed", "crashed", "out_of_bounds", "asleep_elsewhere")
 
-    def episode(key, use_heuristic):
-        k_reset, k_run = jax.random.split(key)
-        obs, state = env.reset(k_reset, params)
-        blank = {k: jnp.bool_(False) for k in ("landed", "crashed", "out_of_bounds",
-                                              "asleep_elsewhere")}
+    def step(key, obs, state, done, use_heuristic):
+        k_act, k_step = jax.random.split(key)
+        a = jnp.where(use_heuristic, mars.heuristic(obs, continuous), space.sample(k_act))
+        obs2, state2, r, term, info = env.step_env(k_step, state, a, params)
+        end = ~done & (term | (state2.time >= params.max_steps_in_episode))
+        keep = lambda new, old: jnp.where(done, old, new)  # noqa: E731
+        return keep(obs2, obs), jax.tree.map(keep, state2, state), r, end, info
 
-        def body(carry, k):
-            obs, state, done, ret, length, last, ending = carry
-            k_act, k_step = jax.random.split(k)
-            a = jnp.where(use_heuristic, mars.heuristic(obs, continuous), space.sample(k_act))
-            obs2, state2, r, term, info = env.step_env(k_step, state, a, params)
-            live = ~done
-            end = live & (term | (state2.time >= params.max_steps_in_episode))
+    @jax.jit
+    def run(keys):
+        k_reset, k_run = jax.random.split(keys[0])
+        obs, state = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(k_reset, n), params)
+        blank = {k: jnp.zeros(n, bool) for k in names}
+        zeros = jnp.zeros(n)
+        init = (k_run, obs, state, jnp.zeros(n, bool), zeros, jnp.zeros(n, jnp.int32), zeros, blank)
+
+        def body(carry):
+            key, obs, state, done, ret, length, last, ending = carry
+            key, k = jax.random.split(key)
+            obs, state, r, end, info = jax.vmap(step)(jax.random.split(k, n), obs, state, done, use)
             ending = {k: jnp.where(end, info[k], v) for k, v in ending.items()}
-            keep = lambda new, old: jnp.where(live, new, old)  # noqa: E731
-            return (keep(obs2, obs), jax.tree.map(keep, state2, state), done | end,
-                    ret + jnp.where(live, r, 0.0), length + live, keep(r, last), ending), None
+            live = ~done
+            return (key, obs, state, done | end, ret + jnp.where(live, r, 0.0), length + live,
+                    jnp.where(live, r, last), ending)
 
-        init = (obs, state, jnp.bool_(False), jnp.float32(0), jnp.int32(0), jnp.float32(0), blank)
-        carry, _ = jax.lax.scan(body, init, jax.random.split(k_run, params.max_steps_in_episode))
-        _, _, _, ret, length, last, ending = carry
-        return ret, length, last, ending
+        carry = jax.lax.while_loop(lambda c: ~jnp.all(c[3]), body, init)
+        return carry[4:]
 
-    use = jnp.arange(n_heuristic + n_random) < n_heuristic
-    keys = jax.random.split(jax.random.key(7), n_heuristic + n_random)
-    out = jax.jit(jax.vmap(episode))(keys, use)
+    out = run(jax.random.split(jax.random.key(7), 1))
     return jax.tree.map(np.asarray, out), n_heuristic
 
 
 def test_heuristic_lands_on_flat_ground_and_random_actions_almost_never_land():
-    (ret, length, last, ending), n = batch_runs(False, 200, 500, roughness=0.0)
+    (ret, length, last, ending), n = batch_runs(False, 200, 1000, roughness=0.0)
     landed = ending["landed"]
     h, r = slice(0, n), slice(n, None)
     assert landed[h].mean() > 0.5, landed[h].mean()  # measured 0.76 (see RESULTS.md)
-    assert landed[r].mean() < 0.02 and ret[r].mean() < ret[h].mean() - 300
+    assert landed[r].mean() < 0.02 and ret[r].mean() < ret[h].mean() - 300  # measured 0 of 1000
     # Terminal rewards replace the shaping: +150 for a landing, -200 for a crash or leaving.
     np.testing.assert_array_equal(last[landed], 150.0)
     bad = ending["crashed"] | ending["out_of_bounds"]
