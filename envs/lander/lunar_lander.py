@@ -316,11 +316,12 @@ class LunarLanderContinuous(LunarLander):
     continuous = True
 
 
-def heuristic(obs, continuous: bool):
-    """gymnasium's `heuristic()` controller, in JAX."""
+def heuristic(obs, continuous: bool, x_gain: float = 0.5, vx_gain: float = 1.0,
+              hover_gain: float = 0.55):
+    """gymnasium's `heuristic()` controller, in JAX (its gains are the defaults)."""
     s = obs
-    angle_targ = jnp.clip(s[0] * 0.5 + s[2] * 1.0, -0.4, 0.4)
-    hover_targ = 0.55 * jnp.abs(s[0])
+    angle_targ = jnp.clip(s[0] * x_gain + s[2] * vx_gain, -0.4, 0.4)
+    hover_targ = hover_gain * jnp.abs(s[0])
     angle_todo = (angle_targ - s[4]) * 0.5 - s[5] * 1.0
     hover_todo = (hover_targ - s[1]) * 0.5 - s[3] * 0.5
     legs = (s[6] > 0) | (s[7] > 0)

@@ -39,6 +39,7 @@ from envs.lander.lunar_lander import (
     scene_of,
     terrain_x,
 )
+from envs.lander.lunar_lander import heuristic as lunar_heuristic
 
 static = functools.partial(struct.field, pytree_node=False)
 
@@ -161,21 +162,9 @@ class MarsLanderContinuous(MarsLander):
     continuous = True
 
 
+
 def heuristic(obs, continuous: bool):
     """gymnasium's heuristic retargeted to the flag (the observation is already relative to it),
     with gains for the 0.5 m landing zone: stronger x correction and a hover target that keeps
     altitude until the lander is over the pad."""
-    s = obs
-    angle_targ = jnp.clip(s[0] * 1.0 + s[2] * 2.0, -0.4, 0.4)
-    hover_targ = 2.0 * jnp.abs(s[0])
-    angle_todo = (angle_targ - s[4]) * 0.5 - s[5] * 1.0
-    hover_todo = (hover_targ - s[1]) * 0.5 - s[3] * 0.5
-    legs = (s[6] > 0) | (s[7] > 0)
-    angle_todo = jnp.where(legs, 0.0, angle_todo)
-    hover_todo = jnp.where(legs, -s[3] * 0.5, hover_todo)
-    if continuous:
-        return jnp.clip(jnp.stack([hover_todo * 20 - 1, -angle_todo * 20]), -1.0, 1.0)
-    a = jnp.where(angle_todo > 0.05, 1, 0)
-    a = jnp.where(angle_todo < -0.05, 3, a)
-    a = jnp.where((hover_todo > jnp.abs(angle_todo)) & (hover_todo > 0.05), 2, a)
-    return a.astype(jnp.int32)
+    return lunar_heuristic(obs, continuous, x_gain=1.0, vx_gain=2.0, hover_gain=2.0)
