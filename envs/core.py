@@ -169,6 +169,7 @@ class Env:
         observation that ended the episode (equal to `obs` when the episode goes on).
         """
         params = self.default_params if params is None else params
+        action = jnp.asarray(action)  # a Python number works too
         key_step, key_reset = jax.random.split(key)
         obs_st, state_st, reward, terminated, info = self.step_env(key_step, state, action, params)
         truncated = state_st.time >= params.max_steps_in_episode
