@@ -43,7 +43,9 @@ def _ours(env, params, num_envs, num_steps, key):
         return (state, acc + reward.sum()), None
 
     (state, acc), _ = jax.lax.scan(body, (state, jnp.float32(0)), jax.random.split(key, num_steps))
-    return acc
+    # Return the final state too: CartPole's and MountainCar's rewards are constants, and with
+    # only their sum as output XLA drops the whole simulation as dead code.
+    return acc, state
 
 
 def time_jax(fn, *args, repeats=3):
@@ -85,8 +87,9 @@ def bench_gymnax(env_id, num_envs, num_steps):
                 jax.random.split(k_s, num_envs), state, actions, params)
             return (out[1], acc + out[2].sum()), None
 
-        (_, acc), _ = jax.lax.scan(body, (state, jnp.float32(0)), jax.random.split(key, num_steps))
-        return acc
+        (state, acc), _ = jax.lax.scan(body, (state, jnp.float32(0)),
+                                       jax.random.split(key, num_steps))
+        return acc, state  # the state too, as for ours: no dead-code elimination
 
     compile_s, run_s = time_jax(run, num_envs, num_steps, jax.random.key(0))
     return {"compile_s": compile_s, "steps_per_s": num_envs * num_steps / run_s}

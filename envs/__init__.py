@@ -12,6 +12,7 @@ do not install both in one environment.)
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable
 
 from envs.core import Box, Discrete, Env, EnvParams, EnvState, Space
@@ -65,6 +66,12 @@ def _register_builtin() -> None:
     register("LunarLanderContinuous-v3", lander.LunarLanderContinuous)
     register("MarsLander-v0", lander.MarsLander)
     register("MarsLanderContinuous-v0", lander.MarsLanderContinuous)
+
+    # Brax robots: brax itself is imported only when one is built (it is slow to import).
+    from envs.brax import BRAX_ENVS, BraxEnv
+
+    for env_id in BRAX_ENVS:
+        register(env_id, functools.partial(BraxEnv, env_id))
 
 
 _register_builtin()

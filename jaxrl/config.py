@@ -51,6 +51,10 @@ PRESETS: dict[tuple[str, str], dict[str, Any]] = {
                                 "target_update_period": 150, "hidden": (256, 256), "lr": 4e-3,
                                 "gamma": 0.98, "exploration_fraction": 0.2, "eps_end": 0.07},
     ("ddpg", "Pendulum-v1"): {"total_steps": 20_000},
+    # Temporally correlated, large exploration and a slower actor: a 2x2 sweep over noise
+    # (0.5, 0.8) x actor lr (1e-3, 3e-4), 2 seeds each, CPU: 0.8 / 3e-4 greedy 93.3 (min 92.3).
+    ("ddpg", "MountainCarContinuous-v0"): {"total_steps": 40_000, "noise": "ou",
+                                           "exploration_noise": 0.8, "actor_lr": 3e-4},
     ("ppo", "Pendulum-v1"): {"total_steps": 200_000, "num_envs": 16, "rollout_len": 256,
                              "num_epochs": 10, "num_minibatches": 32, "gamma": 0.95, "lr": 1e-3},
 }

@@ -45,3 +45,31 @@ def test_classic_control_quick():
     assert row["env"] == "CartPole-v1" and row["seeds"] == 2
     assert 0.0 <= row["eval_success_median"] <= 1.0 and row["train_s_with_compile"] > 0
     assert 0.0 <= row["ratio_first_100_median"] <= 1.0
+
+
+def test_train_throughput_quick():
+    import train_throughput
+
+    results = train_throughput.main(["--quick", "--cases", "ppo"])
+    rows = results["rows"]
+    assert [r["seeds"] for r in rows] == [1, 2]
+    assert all(r["ours"]["steps_per_s"] > 0 and r["ours"]["raw_env_steps_per_s"] > 0 for r in rows)
+    assert all(r["rejax"] is None for r in rows)  # --quick skips the peer
+
+
+def test_rejax_peer_is_skipped_cleanly_where_it_is_not_installed(tmp_path):
+    import importlib.util
+
+    import pytest
+    import train_throughput
+
+    if importlib.util.find_spec("rejax") is not None:
+        pytest.skip("rejax is installed here")
+    assert train_throughput.run_rejax("ppo", "CartPole-v1", 1, str(tmp_path), 100) is None
+
+
+def test_sharding_overhead_quick():
+    import sharding_overhead
+
+    (row,) = sharding_overhead.main(["--quick"])["rows"]
+    assert row["plain_steps_per_s"] > 0 and row["sharded_steps_per_s"] > 0 and row["devices"] >= 1

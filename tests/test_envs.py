@@ -10,7 +10,7 @@ import pytest
 import envs
 from envs.wrappers import EpisodeStats
 
-ALL = envs.list_envs()
+ALL = [e for e in envs.list_envs() if not e.startswith("brax-")]  # tests/test_brax.py
 
 # gymnasium's documented reset ranges: (low, high) per state field.
 RESET_RANGES = {
