@@ -35,11 +35,13 @@ class A2CConfig:
     rollout_len: int = field(8, "env steps per env between updates (n of the n-step return)")
     hidden: tuple[int, ...] = field((64, 64), "hidden layer widths of both networks")
     activation: str = field("tanh", "activation: tanh, relu, elu, gelu or silu")
+    normalize_obs: bool = field(False, "standardise observations by running statistics")
     anneal_lr: bool = field(False, "decay the learning rate linearly to 0 over the run")
     optimizer: str = field("adam", "adam, rmsprop or sgd")
     normalize_advantages: bool = field(False, "standardise advantages per batch")
     lr: float = field(7e-4, "learning rate")
     gamma: float = field(0.99, "discount factor")
+    reward_scale: float = field(1.0, "rewards are multiplied by this in the loss")
     gae_lambda: float = field(1.0, "GAE lambda (1.0 = n-step returns)")
     ent_coef: float = field(0.01, "entropy bonus coefficient")
     vf_coef: float = field(0.5, "value loss coefficient")
@@ -71,7 +73,8 @@ def advantages(ac: ActorCritic, params, traj: Transition, hp):
     value_t = ac.values(params, traj.next_obs)
     discount = hp["gamma"] * (1.0 - traj.terminated)
     cont = 1.0 - (traj.terminated | traj.truncated)
-    return losses.gae_advantages(traj.reward, value_tm1, value_t, discount, cont, hp["gae_lambda"])
+    reward = traj.reward * hp.get("reward_scale", 1.0)
+    return losses.gae_advantages(reward, value_tm1, value_t, discount, cont, hp["gae_lambda"])
 
 
 def actor_critic_loss(ac: ActorCritic, params, traj, adv, targets, hp, normalize_adv=False):
@@ -88,7 +91,7 @@ def actor_critic_loss(ac: ActorCritic, params, traj, adv, targets, hp, normalize
 
 def make(env, env_params, config: A2CConfig = A2CConfig(), total_steps: int | None = None) -> Algorithm:
     vec_env = VecEnv(env, env_params, config.num_envs)
-    ac = ActorCritic(vec_env, config.hidden, config.activation)
+    ac = ActorCritic(vec_env, config.hidden, config.activation, config.normalize_obs)
     num_updates = num_updates_for(total_steps, config.num_envs * config.rollout_len)
 
     def tx(hp):
@@ -101,13 +104,14 @@ def make(env, env_params, config: A2CConfig = A2CConfig(), total_steps: int | No
         key, k_roll = jax.random.split(state.key)
         policy = lambda k, obs: ac.sample(state.params, k, obs)  # noqa: E731
         env_carry, traj = rollout(vec_env, policy, state.env, k_roll, config.rollout_len)
-        adv, targets = advantages(ac, state.params, traj, state.hp)
+        params = ac.update_obs_norm(state.params, traj.obs)  # identity unless normalize_obs
+        adv, targets = advantages(ac, params, traj, state.hp)
         grad_fn = jax.grad(actor_critic_loss, argnums=1, has_aux=True)
         grads, metrics = grad_fn(
-            ac, state.params, traj, adv, targets, state.hp, config.normalize_advantages
+            ac, params, traj, adv, targets, state.hp, config.normalize_advantages
         )
         params, opt_state = apply_gradients(
-            tx(state.hp), grads, state.opt_state, state.params,
+            tx(state.hp), grads, state.opt_state, params,
             learning_rate(state.hp["lr"], state.updates, num_updates, config.anneal_lr),
         )
         metrics = {**metrics, **episode_metrics(traj)}

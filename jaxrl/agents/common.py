@@ -86,24 +86,56 @@ def apply_gradients(tx, grads, opt_state, params, lr):
 
 
 class ActorCritic:
-    """A policy network and a separate value network over the same observation."""
+    """A policy network and a separate value network over the same observation.
 
-    def __init__(self, vec_env, hidden, activation):
+    With `normalize_obs`, both see the observation standardised by running statistics (mean,
+    variance, count over every observation collected so far, clipped to +-10), kept in
+    `params["obs_norm"]`: so they are part of the training state (checkpointed, vmapped over
+    seeds) and of the policy params used for evaluation. Gradients never reach them (the
+    optimizer's step for them is exactly zero); `update_obs_norm` folds a new batch in."""
+
+    def __init__(self, vec_env, hidden, activation, normalize_obs: bool = False):
         self.policy = PolicyNet(vec_env.action_dim, vec_env.discrete, tuple(hidden), activation)
         self.value = ValueNet(tuple(hidden), activation)
         self.obs_shape = vec_env.obs_shape
         self.discrete = vec_env.discrete
+        self.normalize_obs = normalize_obs
 
     def init(self, key):
         k1, k2 = jax.random.split(key)
         dummy = jnp.zeros(self.obs_shape, jnp.float32)
-        return {"policy": self.policy.init(k1, dummy), "value": self.value.init(k2, dummy)}
+        params = {"policy": self.policy.init(k1, dummy), "value": self.value.init(k2, dummy)}
+        if self.normalize_obs:
+            params["obs_norm"] = {"mean": jnp.zeros(self.obs_shape, jnp.float32),
+                                  "var": jnp.ones(self.obs_shape, jnp.float32),
+                                  "count": jnp.float32(1e-4)}
+        return params
+
+    def _obs(self, params, obs):
+        if not self.normalize_obs:
+            return obs
+        stats = jax.lax.stop_gradient(params["obs_norm"])
+        return jnp.clip((obs - stats["mean"]) / jnp.sqrt(stats["var"] + 1e-8), -10.0, 10.0)
+
+    def update_obs_norm(self, params, obs):
+        """Fold a batch of observations [..., *obs_shape] into the running statistics (the
+        parallel form of Welford's algorithm)."""
+        if not self.normalize_obs:
+            return params
+        x = obs.reshape((-1, *self.obs_shape))
+        stats = params["obs_norm"]
+        n, mean, var = jnp.float32(x.shape[0]), x.mean(0), x.var(0)
+        total = stats["count"] + n
+        delta = mean - stats["mean"]
+        new_mean = stats["mean"] + delta * n / total
+        m2 = stats["var"] * stats["count"] + var * n + delta**2 * stats["count"] * n / total
+        return {**params, "obs_norm": {"mean": new_mean, "var": m2 / total, "count": total}}
 
     def dist(self, params, obs):
-        return self.policy.apply(params["policy"], obs)
+        return self.policy.apply(params["policy"], self._obs(params, obs))
 
     def values(self, params, obs):
-        return self.value.apply(params["value"], obs)
+        return self.value.apply(params["value"], self._obs(params, obs))
 
     def sample(self, params, key, obs):
         """-> (action, log_prob) for a batch of observations."""

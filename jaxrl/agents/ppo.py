@@ -35,9 +35,11 @@ class PPOConfig:
     num_minibatches: int = field(4, "minibatches per pass")
     hidden: tuple[int, ...] = field((64, 64), "hidden layer widths of both networks")
     activation: str = field("tanh", "activation: tanh, relu, elu, gelu or silu")
+    normalize_obs: bool = field(False, "standardise observations by running statistics")
     anneal_lr: bool = field(False, "decay the learning rate linearly to 0 over the run")
     lr: float = field(2.5e-3, "learning rate")
     gamma: float = field(0.99, "discount factor")
+    reward_scale: float = field(1.0, "rewards are multiplied by this in the loss")
     gae_lambda: float = field(0.95, "GAE lambda")
     clip_eps: float = field(0.2, "surrogate clipping range")
     ent_coef: float = field(0.01, "entropy bonus coefficient")
@@ -61,7 +63,7 @@ def ppo_loss(ac, params, batch, adv, targets, hp):
 
 def make(env, env_params, config: PPOConfig = PPOConfig(), total_steps: int | None = None) -> Algorithm:
     vec_env = VecEnv(env, env_params, config.num_envs)
-    ac = ActorCritic(vec_env, config.hidden, config.activation)
+    ac = ActorCritic(vec_env, config.hidden, config.activation, config.normalize_obs)
     num_updates = num_updates_for(total_steps, config.num_envs * config.rollout_len)
     batch_size = config.num_envs * config.rollout_len
     if batch_size % config.num_minibatches:
@@ -80,7 +82,8 @@ def make(env, env_params, config: PPOConfig = PPOConfig(), total_steps: int | No
         key, k_roll, k_perm = jax.random.split(state.key, 3)
         policy = lambda k, obs: ac.sample(state.params, k, obs)  # noqa: E731
         env_carry, traj = rollout(vec_env, policy, state.env, k_roll, config.rollout_len)
-        adv, targets = advantages(ac, state.params, traj, state.hp)
+        params = ac.update_obs_norm(state.params, traj.obs)  # identity unless normalize_obs
+        adv, targets = advantages(ac, params, traj, state.hp)
         flat = jax.tree.map(lambda x: x.reshape((batch_size, *x.shape[2:])), (traj, adv, targets))
         grad_fn = jax.grad(ppo_loss, argnums=1, has_aux=True)
 
@@ -99,7 +102,7 @@ def make(env, env_params, config: PPOConfig = PPOConfig(), total_steps: int | No
         )
         idx = perms.reshape(config.num_epochs * config.num_minibatches, -1)
         (params, opt_state), metrics = jax.lax.scan(
-            minibatch_step, (state.params, state.opt_state), idx
+            minibatch_step, (params, state.opt_state), idx
         )
         metrics = {k: v.mean() for k, v in metrics.items()}
         metrics.update(episode_metrics(traj))
