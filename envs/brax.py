@@ -42,7 +42,7 @@ BACKENDS = ("mjx", "generalized", "positional", "spring")
 
 
 @contextlib.contextmanager
-def _quiet_brax():
+def quiet_brax():
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=".*not actively being maintained.*")
         warnings.filterwarnings("ignore", message=".*JAXopt is no longer maintained.*")
@@ -53,7 +53,7 @@ def _quiet_brax():
 
 def available() -> bool:
     try:
-        with _quiet_brax():
+        with quiet_brax():
             import brax.envs  # noqa: F401
     except ImportError:
         return False
@@ -62,7 +62,7 @@ def available() -> bool:
 
 @functools.cache
 def _brax_env(name: str, backend: str, kwargs: tuple = ()):
-    with _quiet_brax():
+    with quiet_brax():
         try:
             from brax import envs as brax_envs
         except ImportError as e:

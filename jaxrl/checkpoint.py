@@ -38,6 +38,28 @@ def _to_host(tree):
     return jax.tree.map(leaf, tree)
 
 
+# Format 2: the state's leaves keyed by their pytree path, so any pytree serialises (an env's
+# own state types too, e.g. Brax's), not only those flax knows. Format 1 (flax state dicts) is
+# still read.
+FORMAT = 2
+
+
+def _leaves_by_path(tree) -> dict:
+    return {jax.tree_util.keystr(path): x
+            for path, x in jax.tree_util.tree_flatten_with_path(tree)[0]}
+
+
+def _from_leaves(template, leaves: dict, path: str):
+    flat, treedef = jax.tree_util.tree_flatten_with_path(template)
+    keys = [jax.tree_util.keystr(p) for p, _ in flat]
+    missing = [k for k in keys if k not in leaves]
+    if missing or len(keys) != len(leaves):
+        raise ValueError(f"checkpoint {path} does not match this run's state "
+                         f"({len(leaves)} arrays saved, {len(keys)} expected"
+                         + (f"; {missing[0]} is missing)" if missing else ")"))
+    return jax.tree_util.tree_unflatten(treedef, [leaves[k] for k in keys])
+
+
 def save(directory: str, chunk: int, states, keep: int = 3) -> str:
     """Write `states` as the checkpoint after `chunk` (0-based); keep the newest `keep`. Every
     process calls it (the gather is collective); process 0 writes."""
@@ -47,7 +69,7 @@ def save(directory: str, chunk: int, states, keep: int = 3) -> str:
         return path
     os.makedirs(directory, exist_ok=True)
     tmp = path + ".tmp"
-    data = serialization.msgpack_serialize(serialization.to_state_dict(host))
+    data = serialization.msgpack_serialize({"format": FORMAT, "leaves": _leaves_by_path(host)})
     with open(tmp, "wb") as f:
         if os.environ.get("JAXRL_CRASH_IN_CHECKPOINT") == str(chunk):  # fault injection (tests)
             f.write(data[: len(data) // 2])
@@ -77,7 +99,10 @@ def restore(path: str, template):
     with open(path, "rb") as f:
         raw = serialization.msgpack_restore(f.read())
     host_template = _to_host(template)
-    loaded = serialization.from_state_dict(host_template, raw)
+    if isinstance(raw, dict) and raw.get("format") == FORMAT:
+        loaded = _from_leaves(host_template, raw["leaves"], path)
+    else:
+        loaded = serialization.from_state_dict(host_template, raw)
 
     def leaf(t, x):
         if isinstance(t, jax.Array) and jax.dtypes.issubdtype(t.dtype, jax.dtypes.prng_key):

@@ -58,6 +58,19 @@ PRESETS: dict[tuple[str, str], dict[str, Any]] = {
     ("ppo", "Pendulum-v1"): {"total_steps": 200_000, "num_envs": 16, "rollout_len": 256,
                              "num_epochs": 10, "num_minibatches": 32, "gamma": 0.95, "lr": 1e-3},
 }
+# The Ant: Brax PPO's published settings (4096 envs; 2048 x 32 sequences of 5 steps per batch =
+# 4096 envs x 80 steps; 4 epochs of 32 minibatches; discount 0.97; lr 3e-4; entropy 1e-2; reward
+# scaling 10; normalised observations; clip 0.3), with one 80-step rollout per env.
+_ANT_PPO = {"total_steps": 50_000_000, "num_envs": 4096, "rollout_len": 80, "num_minibatches": 32,
+            "num_epochs": 4, "gamma": 0.97, "lr": 3e-4, "ent_coef": 1e-2, "reward_scale": 10.0,
+            "normalize_obs": True, "clip_eps": 0.3, "gae_lambda": 0.95, "max_grad_norm": 1.0,
+            "hidden": (256, 256), "activation": "silu"}
+PRESETS[("ppo", "brax-ant")] = _ANT_PPO
+PRESETS[("a2c", "brax-ant")] = {"total_steps": 50_000_000, "num_envs": 4096, "rollout_len": 5,
+                                "gamma": 0.97, "lr": 3e-4, "ent_coef": 1e-2, "reward_scale": 10.0,
+                                "normalize_obs": True, "gae_lambda": 0.95,
+                                "normalize_advantages": True, "max_grad_norm": 1.0,
+                                "hidden": (256, 256), "activation": "silu"}
 DEFAULT_TOTAL_STEPS = 500_000
 
 

@@ -19,12 +19,14 @@ class EpisodeResult:
     returns: jax.Array  # [num_episodes]
     lengths: jax.Array  # [num_episodes]
     terminated: jax.Array  # [num_episodes] the episode ended by termination, not the limit
+    last_reward: jax.Array  # [num_episodes] the reward of the episode's final step
 
 
 def success(env_id: str, result: EpisodeResult, max_steps: int):
     """Per-episode success flags under the env's definition (None if the env has none)."""
     fn = success_fn(env_id, max_steps)
-    return None if fn is None else fn(result.returns, result.lengths, result.terminated)
+    return None if fn is None else fn(result.returns, result.lengths, result.terminated,
+                                        result.last_reward)
 
 
 def run_episodes(env: Env, env_params: EnvParams, act, policy_params, key, num_episodes: int,
@@ -48,7 +50,7 @@ def _run_episodes(env, env_params, act, policy_params, key, num_episodes, greedy
     )
 
     def body(carry, key):
-        obs, state, alive, ret, length, term_flag = carry
+        obs, state, alive, ret, length, term_flag, last = carry
         k_act, k_env = jax.random.split(key)
         action = jax.vmap(act, in_axes=(None, 0, 0, None))(
             policy_params, obs, jax.random.split(k_act, num_episodes), greedy
@@ -59,8 +61,9 @@ def _run_episodes(env, env_params, act, policy_params, key, num_episodes, greedy
         ret = ret + jnp.where(alive, reward, 0.0)
         length = length + alive.astype(jnp.int32)
         term_flag = term_flag | (alive & term)
+        last = jnp.where(alive, reward, last)
         alive = alive & ~(term | trunc)
-        return (obs, state, alive, ret, length, term_flag), None
+        return (obs, state, alive, ret, length, term_flag, last), None
 
     init = (
         obs,
@@ -69,9 +72,11 @@ def _run_episodes(env, env_params, act, policy_params, key, num_episodes, greedy
         jnp.zeros(num_episodes),
         jnp.zeros(num_episodes, jnp.int32),
         jnp.zeros(num_episodes, bool),
+        jnp.zeros(num_episodes),
     )
-    (_, _, _, ret, length, term), _ = jax.lax.scan(body, init, jax.random.split(k_run, max_steps))
-    return EpisodeResult(ret, length, term)
+    (_, _, _, ret, length, term, last), _ = jax.lax.scan(
+        body, init, jax.random.split(k_run, max_steps))
+    return EpisodeResult(ret, length, term, last)
 
 
 def evaluate_seeds(algo, env, env_params, states, key, num_episodes: int = 32, greedy=True):

@@ -34,7 +34,7 @@ class VecEnv:
         self.action_dim = self.action_space.n if self.discrete else self.action_space.shape[0]
         rule = success_fn(getattr(env, "id", ""), params.max_steps_in_episode)
         self.has_success = rule is not None
-        self.episode_success = rule or (lambda ret, length, term: jnp.zeros_like(term))
+        self.episode_success = rule or (lambda ret, length, term, last: jnp.zeros_like(term))
 
     def reset(self, key):
         keys = jax.random.split(key, self.num_envs)
@@ -95,7 +95,7 @@ def rollout(vec_env: VecEnv, policy_fn: PolicyFn, carry: EnvCarry, key, num_step
             episode_return=info["episode_return"],
             episode_length=info["episode_length"],
             episode_success=info["episode_done"] & vec_env.episode_success(
-                info["episode_return"], info["episode_length"], term),
+                info["episode_return"], info["episode_length"], term, reward),
         )
         return EnvCarry(env_state, obs), tr
 

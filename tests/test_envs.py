@@ -104,7 +104,12 @@ def _random_run(env, params, key, num_envs, num_steps):
 @pytest.mark.parametrize("env_id", ALL)
 def test_a_million_random_steps_stay_finite_and_inside_the_space(env_id):
     env, params = envs.make(env_id, **LONG_RUN_PARAMS.get(env_id, {}))
-    bad, outside, episodes = _random_run(env, params, jax.random.key(2), 1000, 1000)
+    # 10^6 steps (1000 envs x 1000) for the classic envs; the landers' contact solver costs
+    # ~75 s per 10^6 steps on a 2-core CPU, so they take 2.5 x 10^5 (250 envs x 1000), which
+    # still covers thousands of episodes and every ending (tests/test_lander.py steps LunarLander
+    # 10^6 times more, at the full solver iterations).
+    num_envs = 250 if env_id in LANDERS else 1000
+    bad, outside, episodes = _random_run(env, params, jax.random.key(2), num_envs, 1000)
     assert not bool(bad), "NaN or inf"
     if env_id not in OBS_MAY_LEAVE_SPACE:
         assert not bool(outside), "observation outside the declared space"

@@ -15,6 +15,7 @@ import pytest
 import envs
 from envs.lander import mars, physics as ph
 from envs.lander.lunar_lander import scene_of, terrain_x
+from jaxrl.success import success_fn
 
 # The fast solver mode keeps the CPU runs short; the invariants do not depend on it.
 FAST = dict(velocity_iterations=30, position_iterations=10)
@@ -141,6 +142,10 @@ def test_heuristic_lands_on_flat_ground_and_random_actions_almost_never_land():
     # Every episode ended by one of the four rules or the 1000-step limit.
     ended = landed | bad | ending["asleep_elsewhere"] | (length >= 1000)
     assert ended.all()
+    # The success rule (training metrics and evaluation) sees exactly the env's landings.
+    rule = success_fn("MarsLander-v0", 1000)
+    terminated = landed | bad | ending["asleep_elsewhere"]
+    np.testing.assert_array_equal(np.asarray(rule(ret, length, terminated, last)), landed)
 
 
 def test_continuous_heuristic_lands_on_rough_ground_sometimes():
