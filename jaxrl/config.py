@@ -27,6 +27,8 @@ ALGORITHMS: dict[str, tuple[str, str, tuple[str, ...], str]] = {
     "dqn": ("jaxrl.agents.dqn", "DQNConfig", ("discrete",), "deep Q-network, double / dueling"),
     "ddpg": ("jaxrl.agents.ddpg", "DDPGConfig", ("continuous",),
              "deep deterministic policy gradient"),
+    "td3": ("jaxrl.agents.td3", "TD3Config", ("continuous",),
+            "twin delayed DDPG (twin critics, target smoothing, delayed actor)"),
 }
 
 DEFAULT_ALGO = "ppo"
@@ -51,6 +53,7 @@ PRESETS: dict[tuple[str, str], dict[str, Any]] = {
                                 "target_update_period": 150, "hidden": (256, 256), "lr": 4e-3,
                                 "gamma": 0.98, "exploration_fraction": 0.2, "eps_end": 0.07},
     ("ddpg", "Pendulum-v1"): {"total_steps": 20_000},
+    ("td3", "Pendulum-v1"): {"total_steps": 20_000},
     # Temporally correlated, large exploration and a slower actor: a 2x2 sweep over noise
     # (0.5, 0.8) x actor lr (1e-3, 3e-4), 2 seeds each, CPU: 0.8 / 3e-4 greedy 93.3 (min 92.3).
     ("ddpg", "MountainCarContinuous-v0"): {"total_steps": 40_000, "noise": "ou",

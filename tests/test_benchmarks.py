@@ -73,3 +73,30 @@ def test_sharding_overhead_quick():
 
     (row,) = sharding_overhead.main(["--quick"])["rows"]
     assert row["plain_steps_per_s"] > 0 and row["sharded_steps_per_s"] > 0 and row["devices"] >= 1
+
+
+def test_landers_moving_average_to_the_solve_line_by_hand():
+    import landers
+    import numpy as np
+
+    from jaxrl.loop import ChunkInfo
+
+    def chunk(i, episodes, mean):
+        e = np.array(episodes, float)
+        return ChunkInfo(i, 4, (i + 1) * 1000, 0.0,
+                         {"episodes": e, "return_sum": e * np.array(mean, float)})
+
+    # Seed 0: 60 episodes at 100, then 60 at 250 -> window of the newest >= 100: 120 episodes,
+    # mean 175 (< 200); then 60 at 300 -> newest 120 episodes: (60*250 + 60*300) / 120 = 275.
+    # Seed 1 never gets there.
+    history = [chunk(0, [60, 60], [100, 0]), chunk(1, [60, 60], [250, 0]),
+               chunk(2, [60, 60], [300, 0])]
+    assert landers.episodes_to_solve(history, 200.0) == [(180, 3000), None]
+
+
+def test_landers_quick():
+    import landers
+
+    (row,) = landers.main(["--quick"])["rows"]
+    assert row["env"] == "LunarLander-v3" and row["seeds"] == 2
+    assert len(row["successes_per_seed"]) == 2 and row["train_s_with_compile"] > 0

@@ -41,6 +41,14 @@ def test_ddpg_learns_pendulum():
     assert np.sum(returns >= -250) >= 3, returns
 
 
+def test_td3_learns_pendulum():
+    # Two seeds (CPU budget); a random policy scores about -1200 to -1500. Measured: -195 and -390
+    # of four seeds at this budget (TD3's delayed actor learns more slowly than DDPG here).
+    returns, _ = train_eval("td3", "Pendulum-v1", seed=7, num_seeds=2)
+    print("td3 Pendulum-v1 greedy returns per seed:", returns)
+    assert np.all(returns >= -500), returns
+
+
 def test_a3c_with_eight_actors_learns_cartpole():
     returns, summary = train_eval("a3c", "CartPole-v1", seed=6, num_actors=8)
     print("a3c CartPole-v1 greedy returns per seed:", returns)

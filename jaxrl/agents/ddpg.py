@@ -41,6 +41,12 @@ class DDPGConfig:
     exploration_noise: float = field(0.1, "noise std as a fraction of the half action range")
     ou_theta: float = field(0.15, "OU mean reversion (noise=ou)")
     max_grad_norm: float = field(10.0, "global gradient-norm clip")
+    # TD3's three changes (Fujimoto et al. 2018; jaxrl/agents/td3.py turns them on):
+    twin_critics: bool = field(False, "two critics; targets take their minimum (TD3)")
+    policy_delay: int = field(1, "critic steps per actor and target update (TD3: 2)")
+    target_noise: float = field(0.0, "std of the target action's smoothing noise, fraction of "
+                                "the half range (TD3: 0.2)")
+    target_noise_clip: float = field(0.5, "clip of the smoothing noise, fraction of the half range")
 
 
 @struct.dataclass
@@ -59,14 +65,36 @@ class DDPGState:
     updates: jax.Array
 
 
-def critic_loss(critic, critic_params, batch, target_q):
-    q = critic.apply(critic_params, batch["obs"], batch["action"])
-    loss = losses.value_loss(q, target_q)
-    return loss, {"critic_loss": loss, "q_mean": jnp.mean(q)}
+class Critics:
+    """One Q critic, or TD3's twin critics as one stacked parameter pytree [2, ...]."""
+
+    def __init__(self, critic: QCritic, twin: bool):
+        self.critic, self.n = critic, 2 if twin else 1
+
+    def init(self, key, obs, action):
+        if self.n == 1:
+            return self.critic.init(key, obs, action)
+        return jax.vmap(self.critic.init, in_axes=(0, None, None))(
+            jax.random.split(key, self.n), obs, action)
+
+    def all(self, params, obs, action):  # [n, B]
+        if self.n == 1:
+            return self.critic.apply(params, obs, action)[None]
+        return jax.vmap(self.critic.apply, in_axes=(0, None, None))(params, obs, action)
+
+    def first(self, params, obs, action):  # [B]: the critic the actor climbs
+        return self.all(params, obs, action)[0]
 
 
-def actor_loss(actor, critic, actor_params, critic_params, obs):
-    loss = -jnp.mean(critic.apply(critic_params, obs, actor.apply(actor_params, obs)))
+def critic_loss(critics: Critics, critic_params, batch, target_q):
+    """The sum over critics of 0.5 E[(Q(s, a) - target)^2]."""
+    q = critics.all(critic_params, batch["obs"], batch["action"])
+    loss = critics.n * losses.value_loss(q, jnp.broadcast_to(target_q, q.shape))
+    return loss, {"critic_loss": loss, "q_mean": jnp.mean(q[0])}
+
+
+def actor_loss(actor, critics: Critics, actor_params, critic_params, obs):
+    loss = -jnp.mean(critics.first(critic_params, obs, actor.apply(actor_params, obs)))
     return loss, {"actor_loss": loss}
 
 
@@ -84,7 +112,9 @@ def make(env, env_params, config: DDPGConfig = DDPGConfig(), total_steps: int | 
     half_range = (high - low) / 2.0
     actor = DeterministicActor(vec_env.action_dim, tuple(low.tolist()), tuple(high.tolist()),
                                tuple(config.hidden), config.activation)
-    critic = QCritic(tuple(config.hidden), config.activation)
+    critics = Critics(QCritic(tuple(config.hidden), config.activation), config.twin_critics)
+    if config.policy_delay < 1:
+        raise ValueError(f"policy_delay must be at least 1, got {config.policy_delay}")
 
     def tx(hp):
         return make_optimizer("adam", hp["max_grad_norm"])
@@ -101,7 +131,7 @@ def make(env, env_params, config: DDPGConfig = DDPGConfig(), total_steps: int | 
         k_a, k_c, k_env, key = jax.random.split(key, 4)
         obs, env_state = vec_env.reset(k_env)
         a_params = actor.init(k_a, obs[0])
-        c_params = critic.init(k_c, obs[0], jnp.zeros(vec_env.action_dim))
+        c_params = critics.init(k_c, obs[0], jnp.zeros(vec_env.action_dim))
         example = replay.transition_item(obs[0], jnp.zeros(vec_env.action_dim))
         return DDPGState(
             a_params, c_params, a_params, c_params, tx(hp).init(a_params), tx(hp).init(c_params),
@@ -109,30 +139,45 @@ def make(env, env_params, config: DDPGConfig = DDPGConfig(), total_steps: int | 
             jnp.zeros((config.num_envs, vec_env.action_dim)), key, hp, jnp.int32(0),
         )
 
-    def learn(state: DDPGState, key):
+    def target_action(params, next_obs, key, hp):
+        a = actor.apply(params, next_obs)
+        if config.target_noise <= 0:  # DDPG (the config decides the structure, hp the values)
+            return a
+        clip = hp["target_noise_clip"] * half_range
+        noise = jnp.clip(hp["target_noise"] * half_range * jax.random.normal(key, a.shape),
+                         -clip, clip)
+        return jnp.clip(a + noise, low, high)
+
+    def learn(state: DDPGState, xs):
+        key, step = xs
         hp = state.hp
-        batch = replay.sample(state.buffer, key, config.batch_size)
-        next_action = actor.apply(state.actor_target, batch["next_obs"])
-        target_q = batch["reward"] + hp["gamma"] * (1.0 - batch["terminated"]) * critic.apply(
-            state.critic_target, batch["next_obs"], next_action
-        )
+        k_batch, k_target = jax.random.split(key) if config.target_noise > 0 else (key, key)
+        batch = replay.sample(state.buffer, k_batch, config.batch_size)
+        next_action = target_action(state.actor_target, batch["next_obs"], k_target, hp)
+        next_q = jnp.min(critics.all(state.critic_target, batch["next_obs"], next_action), axis=0)
+        target_q = batch["reward"] + hp["gamma"] * (1.0 - batch["terminated"]) * next_q
         c_grads, c_metrics = jax.grad(critic_loss, argnums=1, has_aux=True)(
-            critic, state.critic, batch, target_q
+            critics, state.critic, batch, target_q
         )
         critic_params, critic_opt = apply_gradients(
             tx(hp), c_grads, state.critic_opt, state.critic, hp["critic_lr"]
         )
         a_grads, a_metrics = jax.grad(actor_loss, argnums=2, has_aux=True)(
-            actor, critic, state.actor, critic_params, batch["obs"]
+            actor, critics, state.actor, critic_params, batch["obs"]
         )
         actor_params, actor_opt = apply_gradients(
             tx(hp), a_grads, state.actor_opt, state.actor, hp["actor_lr"]
         )
-        state = state.replace(
-            actor=actor_params, critic=critic_params, actor_opt=actor_opt, critic_opt=critic_opt,
+        new = dict(
+            actor=actor_params, actor_opt=actor_opt,
             actor_target=losses.polyak(state.actor_target, actor_params, hp["tau"]),
             critic_target=losses.polyak(state.critic_target, critic_params, hp["tau"]),
         )
+        if config.policy_delay > 1:  # TD3: the actor and the targets move every d-th step
+            move = step % config.policy_delay == 0
+            new = {k: jax.tree.map(lambda a, b: jnp.where(move, a, b), v, getattr(state, k))
+                   for k, v in new.items()}
+        state = state.replace(critic=critic_params, critic_opt=critic_opt, **new)
         return state, {**c_metrics, **a_metrics}
 
     def update(state: DDPGState):
@@ -158,7 +203,9 @@ def make(env, env_params, config: DDPGConfig = DDPGConfig(), total_steps: int | 
                               noise=jnp.where(done, 0.0, noise))
 
         def train(state):
-            state, m = jax.lax.scan(learn, state, jax.random.split(k_learn, config.gradient_steps))
+            steps = state.updates * config.gradient_steps + jnp.arange(config.gradient_steps)
+            state, m = jax.lax.scan(
+                learn, state, (jax.random.split(k_learn, config.gradient_steps), steps))
             return state, jax.tree.map(jnp.mean, m)
 
         def skip(state):

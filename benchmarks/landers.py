@@ -1,0 +1,149 @@
+"""Both landers solved by every agent: train N seeds vmapped per (algorithm, lander), evaluate
+50 greedy episodes per seed, and print how fast and how well each learned.
+
+Columns: training episodes (and env steps) until the moving average of the training return over
+at least the last 100 episodes first reached the solve line (200 for LunarLander, gymnasium's
+threshold; 100 for the Mars lander: a landing pays +150, so 100 needs most episodes to land),
+measured at chunk granularity (the loop reports each chunk's finished episodes and their mean
+return); successes out of the evaluation episodes (50) per seed (LunarLander: return >= 200; Mars: landed, the spec's
+rule); mean greedy return; wall-clock with and without compile. Each run's folder (metrics.csv,
+learning_curve.png) is written under --out.
+
+    python benchmarks/landers.py --seeds 8 --out $OUT/landers --json $OUT/landers.json
+    python benchmarks/landers.py --quick        # a CPU smoke run
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.dirname(HERE))
+sys.path.insert(0, HERE)
+
+from common import write_json  # noqa: E402
+
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+
+RUNS = [("dqn", "LunarLander-v3"), ("reinforce", "LunarLander-v3"), ("a2c", "LunarLander-v3"),
+        ("a3c", "LunarLander-v3"), ("ddpg", "LunarLanderContinuous-v3"),
+        ("dqn", "MarsLander-v0"), ("reinforce", "MarsLander-v0"), ("a3c", "MarsLander-v0"),
+        ("a2c", "MarsLander-v0"), ("ddpg", "MarsLanderContinuous-v0")]
+SOLVE_LINE = {"LunarLander": 200.0, "MarsLander": 100.0}
+EVAL_EPISODES = 50
+
+
+def solve_line(env_id: str) -> float:
+    return SOLVE_LINE["MarsLander" if env_id.startswith("Mars") else "LunarLander"]
+
+
+def episodes_to_solve(history, line: float, window: int = 100):
+    """(episodes, env steps per seed) when the moving average over the newest whole chunks that
+    hold >= `window` episodes first reached `line`, per seed; None where it never did."""
+    if not history:
+        return []
+    seeds = len(np.atleast_1d(history[0].metrics["episodes"]))
+    out = []
+    for s in range(seeds):
+        counts = [float(np.atleast_1d(h.metrics["episodes"])[s]) for h in history]
+        sums = [float(np.atleast_1d(h.metrics["return_sum"])[s])
+                if "return_sum" in h.metrics else
+                float(np.atleast_1d(h.metrics["episode_return"])[s]) * counts[i]
+                for i, h in enumerate(history)]
+        found, total = None, 0.0
+        for i in range(len(history)):
+            total += counts[i]
+            n, r, j = 0.0, 0.0, i
+            while j >= 0 and n < window:
+                n, r, j = n + counts[j], r + sums[j], j - 1
+            if n >= window and r / n >= line:
+                found = (int(total), int(history[i].env_steps))
+                break
+        out.append(found)
+    return out
+
+
+def run_one(algo, env_id, seeds, out, total_steps=None, extra=(), eval_episodes=EVAL_EPISODES):
+    from jaxrl.train import parse_args, train
+
+    argv = ["--algo", algo, "--env", env_id, "--num-seeds", str(seeds),
+            "--eval-episodes", str(eval_episodes), *extra]
+    if total_steps:
+        argv += ["--total-steps", str(total_steps)]
+    run, cfg, _ = parse_args(argv)
+    out_dir = os.path.join(out, f"{env_id}_{algo}") if out else None
+    if out_dir:
+        os.makedirs(out_dir, exist_ok=True)
+    summary = train(run, cfg, quiet=True, out_dir=out_dir)
+    solved = episodes_to_solve(summary["history"], solve_line(env_id))
+    success = summary["eval_success_rate_per_seed"] or [float("nan")] * seeds
+    found = [s for s in solved if s]
+    return {
+        "algo": algo, "env": env_id, "seeds": seeds, "env_steps_per_seed":
+            summary["env_steps_per_seed"], "solve_line": solve_line(env_id),
+        "seeds_solved": len(found),
+        "episodes_to_solve_median": float(np.median([s[0] for s in found])) if found else None,
+        "steps_to_solve_median": float(np.median([s[1] for s in found])) if found else None,
+        "eval_episodes": eval_episodes,
+        "successes_per_seed": [round(x * eval_episodes) for x in success],
+        "successes_median": float(np.median(success) * eval_episodes),
+        "eval_return_mean": summary["eval_return_mean"],
+        "eval_return_per_seed": summary["eval_return_per_seed"],
+        "train_s_with_compile": summary["train_seconds"],
+        "train_s_without_compile": summary["train_seconds"] - summary["compile_seconds"],
+    }
+
+
+def _f(x, fmt):
+    return "-" if x is None else format(x, fmt)
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--seeds", type=int, default=8)
+    p.add_argument("--runs", default=None,
+                   help="comma-separated algo:env pairs (default: all ten)")
+    p.add_argument("--total-steps", type=int, default=None, help="override every budget")
+    p.add_argument("--extra", default="", help="extra training flags, space-separated")
+    p.add_argument("--out", default=None)
+    p.add_argument("--json", default=None)
+    p.add_argument("--eval-episodes", type=int, default=EVAL_EPISODES)
+    p.add_argument("--quick", action="store_true",
+                   help="one run, 2 seeds, 2048 steps, 4 eval episodes, fast solver, 200-step episodes")
+    args = p.parse_args(argv)
+    runs = RUNS
+    if args.runs:
+        runs = [tuple(r.split(":")) for r in args.runs.split(",")]
+    extra = args.extra.split()
+    if args.quick:
+        runs = runs[:1] if not args.runs else runs
+        args.seeds, args.total_steps, args.eval_episodes = 2, args.total_steps or 2048, 4
+        extra += ["--env-param", "velocity_iterations=6", "--env-param", "position_iterations=2",
+                  "--env-param", "max_steps_in_episode=200"]
+    device = jax.devices()[0].device_kind
+    print(f"device: {device}; {args.seeds} seeds per run; {args.eval_episodes} greedy episodes per "
+          "seed; medians over seeds")
+    print(f"{'run':<30}{'solved':>7}{'episodes':>10}{'env steps':>11}{'successes':>13}"
+          f"{'return':>8}{'train s':>9}{'no compile':>11}")
+    rows = []
+    for algo, env_id in runs:
+        r = run_one(algo, env_id, args.seeds, args.out, args.total_steps, extra, args.eval_episodes)
+        rows.append(r)
+        print(f"{env_id + ' ' + algo:<30}{r['seeds_solved']:>4}/{args.seeds:<2}"
+              f"{_f(r['episodes_to_solve_median'], '.0f'):>10}"
+              f"{_f(r['steps_to_solve_median'], '.3g'):>11}{r['successes_median']:>13.1f}"
+              f"{r['eval_return_mean']:>8.1f}{r['train_s_with_compile']:>9.1f}"
+              f"{r['train_s_without_compile']:>11.1f}", flush=True)
+        write_json(args.json, {"device": device, "rows": rows})
+    results = {"device": device, "date": time.strftime("%Y-%m-%d"), "args": vars(args),
+               "rows": rows}
+    write_json(args.json, results)
+    return results
+
+
+if __name__ == "__main__":
+    main()

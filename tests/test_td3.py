@@ -1,0 +1,94 @@
+"""TD3 = DDPG's machinery with twin critics, target smoothing and a delayed actor: the twin
+critic loss and the min-target by hand, the smoothing noise's clip, and the update schedule."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import envs
+from jaxrl.agents import ddpg, td3
+from jaxrl.networks import QCritic
+
+
+class _Linear:
+    """A stand-in critic with a closed form: Q_w(s, a) = w * (s + a) (one weight per critic)."""
+
+    def init(self, key, obs, action):
+        return {"w": jnp.float32(1.0)}
+
+    def apply(self, params, obs, action):
+        return params["w"] * (obs.sum(-1) + action.sum(-1))
+
+
+def test_twin_critic_loss_and_min_target_by_hand():
+    critics = ddpg.Critics(_Linear(), twin=True)
+    params = {"w": jnp.array([1.0, 2.0])}  # two critics: Q1 = s + a, Q2 = 2 (s + a)
+    obs, act = jnp.array([[1.0], [2.0]]), jnp.array([[0.0], [1.0]])
+    q = critics.all(params, obs, act)
+    np.testing.assert_allclose(q, [[1.0, 3.0], [2.0, 6.0]])
+    np.testing.assert_allclose(jnp.min(q, axis=0), [1.0, 3.0])  # the target takes the minimum
+    target = jnp.array([0.0, 1.0])
+    loss, m = ddpg.critic_loss(critics, params, {"obs": obs, "action": act}, target)
+    # Q1: 0.5 * mean((1-0)^2, (3-1)^2) = 1.25; Q2: 0.5 * mean((2-0)^2, (6-1)^2) = 7.25; sum 8.5
+    np.testing.assert_allclose(loss, 8.5, rtol=1e-6)
+    np.testing.assert_allclose(m["q_mean"], 2.0)  # reported for the first critic
+    single = ddpg.Critics(_Linear(), twin=False)
+    loss1, _ = ddpg.critic_loss(single, {"w": jnp.float32(1.0)}, {"obs": obs, "action": act},
+                                target)
+    np.testing.assert_allclose(loss1, 1.25, rtol=1e-6)  # DDPG: the one critic's loss
+
+
+def test_twin_critics_are_initialised_apart():
+    critics = ddpg.Critics(QCritic((8,), "relu"), twin=True)
+    params = critics.init(jax.random.key(0), jnp.zeros(3), jnp.zeros(1))
+    leaves = jax.tree.leaves(params)
+    assert all(x.shape[0] == 2 for x in leaves)
+    assert any(not np.allclose(x[0], x[1]) for x in leaves)
+
+
+def _algo(**kw):
+    env, params = envs.make("Pendulum-v1")
+    cfg = td3.TD3Config(num_envs=2, learning_starts=4, batch_size=4, buffer_size=64,
+                        hidden=(8,), **kw)
+    return td3.make(env, params, cfg)
+
+
+def test_the_actor_and_targets_move_every_second_critic_step():
+    algo = _algo(gradient_steps=1)
+    state = algo.init(jax.random.key(0))
+    update = jax.jit(algo.update)
+    for _ in range(2):  # fill the buffer past learning_starts (2 envs per update)
+        state, _ = update(state)
+    moved = []
+    for _ in range(4):
+        before = state
+        state, _ = update(state)
+        changed = lambda a, b: not all(  # noqa: E731
+            np.array_equal(x, y) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))
+        moved.append((changed(state.critic, before.critic), changed(state.actor, before.actor),
+                      changed(state.critic_target, before.critic_target)))
+    # Global critic steps 0, 1, 2, 3 (updates 2..5 with one step each): critic every step, the
+    # actor and targets on even steps only.
+    assert [m[0] for m in moved] == [True] * 4
+    assert [m[1] for m in moved] == [True, False, True, False]
+    assert [m[2] for m in moved] == [True, False, True, False]
+
+
+def _critic_after_learning(**kw):
+    algo = _algo(**kw)
+    state = algo.init(jax.random.key(1))
+    update = jax.jit(algo.update)
+    for _ in range(4):
+        state, metrics = update(state)
+    assert np.isfinite(float(metrics["critic_loss"]))
+    return jax.tree.leaves(state.critic)
+
+
+def test_target_smoothing_noise_is_clipped():
+    # With a zero clip any noise std gives the same targets (the same keys are drawn either way);
+    # with a positive clip the std matters.
+    a = _critic_after_learning(target_noise=0.2, target_noise_clip=0.0)
+    b = _critic_after_learning(target_noise=5.0, target_noise_clip=0.0)
+    c = _critic_after_learning(target_noise=5.0, target_noise_clip=0.5)
+    assert all(np.array_equal(x, y) for x, y in zip(a, b))
+    assert not all(np.array_equal(x, y) for x, y in zip(a, c))
