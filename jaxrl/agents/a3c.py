@@ -65,6 +65,7 @@ class A3CConfig:
     normalize_advantages: bool = field(False, "standardise advantages per actor batch")
     lr: float = field(7e-4, "learning rate")
     gamma: float = field(0.99, "discount factor")
+    reward_scale: float = field(1.0, "rewards are multiplied by this in the loss")
     gae_lambda: float = field(1.0, "GAE lambda (1.0 = the paper's n-step returns)")
     ent_coef: float = field(0.01, "entropy bonus coefficient")
     vf_coef: float = field(0.5, "value loss coefficient")
