@@ -28,7 +28,6 @@ sys.path.insert(0, os.path.join(HERE, "peers"))
 from common import write_json  # noqa: E402
 
 import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
 
 
 def adapter(num_envs: int, steps: int, backend: str) -> dict:

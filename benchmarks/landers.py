@@ -50,10 +50,7 @@ def episodes_to_solve(history, line: float, window: int = 100):
     out = []
     for s in range(seeds):
         counts = [float(np.atleast_1d(h.metrics["episodes"])[s]) for h in history]
-        sums = [float(np.atleast_1d(h.metrics["return_sum"])[s])
-                if "return_sum" in h.metrics else
-                float(np.atleast_1d(h.metrics["episode_return"])[s]) * counts[i]
-                for i, h in enumerate(history)]
+        sums = [float(np.atleast_1d(h.metrics["return_sum"])[s]) for h in history]
         found, total = None, 0.0
         for i in range(len(history)):
             total += counts[i]
@@ -118,6 +115,10 @@ def main(argv=None):
     runs = RUNS
     if args.runs:
         runs = [tuple(r.split(":")) for r in args.runs.split(",")]
+        bad = [r for r in runs if r not in RUNS]
+        if bad:
+            p.error(f"unknown run {':'.join(bad[0])!r}; choose from: "
+                    + ", ".join(f"{a}:{e}" for a, e in RUNS))
     extra = args.extra.split()
     if args.quick:
         runs = runs[:1] if not args.runs else runs

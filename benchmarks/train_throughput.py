@@ -127,7 +127,12 @@ def main(argv=None):
     total = None
     if args.quick:
         seeds_list, total, args.no_peer = [1, 2], 3000, True
-    cases = CASES if not args.cases else [c for c in CASES if c[0] in args.cases.split(",")]
+    names = [c[0] for c in CASES]
+    wanted = args.cases.split(",") if args.cases else names
+    unknown = [w for w in wanted if w not in names]
+    if unknown:
+        p.error(f"unknown case {unknown[0]!r}; choose from: {', '.join(names)}")
+    cases = [c for c in CASES if c[0] in wanted]
     device = jax.devices()[0].device_kind
     print(f"device: {device}; jax {jax.__version__}; returns: greedy, {EVAL_EPISODES} episodes "
           "per seed, mean over seeds (min)")

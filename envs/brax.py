@@ -11,8 +11,8 @@ What the adapter adds to a Brax env:
   observation in `info["final_obs"]`;
 - our keys: Brax takes raw uint32 keys, so typed keys are unwrapped.
 
-Brax is an optional dependency (`pip install brax mujoco-mjx`); `envs.make` registers these ids
-only where it imports. Brax's deprecation notice ("not actively being maintained") and jaxopt's
+brax and mujoco-mjx are dependencies of the project, imported only when one of these envs is
+built (brax is slow to import). Brax's deprecation notice ("not actively being maintained") and jaxopt's
 are filtered, and mujoco's notice that its optional warp backend is missing is silenced.
 """
 
@@ -49,15 +49,6 @@ def quiet_brax():
         warnings.filterwarnings("ignore", category=DeprecationWarning, module="brax")
         with contextlib.redirect_stdout(io.StringIO()):  # "Failed to import warp: ..."
             yield
-
-
-def available() -> bool:
-    try:
-        with quiet_brax():
-            import brax.envs  # noqa: F401
-    except ImportError:
-        return False
-    return True
 
 
 @functools.cache

@@ -55,7 +55,30 @@ def _to_numpy_info(info: dict) -> dict:
     return {k: np.asarray(v) for k, v in info.items()}
 
 
-class GymEnv(gymnasium.Env):
+class _Keyed:
+    """The JAX key both exports keep: `reset(seed=s)` restarts it from s (gymnasium's own RNG
+    picks one on the first unseeded reset); every reset and step splits off a fresh subkey."""
+
+    _key = None
+    _state = None
+
+    def _seeded_reset(self, seed, reset_fn):
+        super().reset(seed=seed)
+        if seed is not None or self._key is None:
+            self._key = _key_from(seed, self.np_random)
+        obs, self._state = reset_fn(self._next_key())
+        return np.asarray(obs, np.float32), {}
+
+    def _next_key(self):
+        self._key, key = jax.random.split(self._key)
+        return key
+
+    def _check_reset(self):
+        if self._state is None:
+            raise RuntimeError("call reset() before step()")
+
+
+class GymEnv(_Keyed, gymnasium.Env):
     """One of our envs as a `gymnasium.Env` (terminated/truncated kept apart, no auto-reset)."""
 
     def __init__(self, env: str | Env, params: EnvParams | None = None,
@@ -70,8 +93,6 @@ class GymEnv(gymnasium.Env):
             raise ValueError(f"render_mode {render_mode!r} is not supported; use 'rgb_array'")
         self.render_mode = render_mode
         self._renderer = None
-        self._state = None
-        self._key = None
         env_, p = self.env, self.params
 
         def step(key, state, action):
@@ -83,19 +104,13 @@ class GymEnv(gymnasium.Env):
         self._step = jax.jit(step)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        super().reset(seed=seed)
-        if seed is not None or self._key is None:
-            self._key = _key_from(seed, self.np_random)
-        self._key, key = jax.random.split(self._key)
-        obs, self._state = self._reset(key)
-        return np.asarray(obs, np.float32), {}
+        return self._seeded_reset(seed, self._reset)
 
     def step(self, action):
-        if self._state is None:
-            raise RuntimeError("call reset() before step()")
+        self._check_reset()
         if not self.action_space.contains(np.asarray(action, self.action_space.dtype)):
             raise ValueError(f"action {action!r} is not in {self.action_space}")
-        self._key, key = jax.random.split(self._key)
+        key = self._next_key()
         action = jnp.asarray(action, jnp.int32 if self._discrete else jnp.float32)
         obs, self._state, reward, terminated, truncated, info = self._step(key, self._state, action)
         return (np.asarray(obs, np.float32), float(reward), bool(terminated), bool(truncated),
@@ -112,7 +127,7 @@ class GymEnv(gymnasium.Env):
         return self._renderer(self._state)
 
 
-class GymVectorEnv(gymnasium.vector.VectorEnv):
+class GymVectorEnv(_Keyed, gymnasium.vector.VectorEnv):
     """`num_envs` copies of one of our envs, stepped together in one jitted call."""
 
     def __init__(self, env: str | Env, num_envs: int, params: EnvParams | None = None,
@@ -127,8 +142,6 @@ class GymVectorEnv(gymnasium.vector.VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.metadata = {"autoreset_mode": AutoresetMode.SAME_STEP}
         self._discrete = isinstance(self.single_action_space, gymnasium.spaces.Discrete)
-        self._state = None
-        self._key = None
         env_, p, n = self.env, self.params, self.num_envs
 
         def reset(key):
@@ -142,21 +155,15 @@ class GymVectorEnv(gymnasium.vector.VectorEnv):
         self._step_fn = jax.jit(step)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        super().reset(seed=seed)
-        if seed is not None or self._key is None:
-            self._key = _key_from(seed, self.np_random)
-        self._key, key = jax.random.split(self._key)
-        obs, self._state = self._reset_fn(key)
-        return np.asarray(obs, np.float32), {}
+        return self._seeded_reset(seed, self._reset_fn)
 
     def step(self, actions):
-        if self._state is None:
-            raise RuntimeError("call reset() before step()")
+        self._check_reset()
         actions = np.asarray(actions)
         if actions.shape != self.action_space.shape:
             raise ValueError(f"actions have shape {actions.shape}; expected "
                              f"{self.action_space.shape}")
-        self._key, key = jax.random.split(self._key)
+        key = self._next_key()
         actions = jnp.asarray(actions, jnp.int32 if self._discrete else jnp.float32)
         obs, self._state, reward, terminated, truncated, info = self._step_fn(
             key, self._state, actions)
