@@ -19,7 +19,7 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from common import write_json  # noqa: E402
+from common import plot_throughput, write_json  # noqa: E402
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
@@ -130,6 +130,7 @@ def main(argv=None):
     p.add_argument("--steps", type=int, default=1000, help="scan length per measurement")
     p.add_argument("--gym-steps", type=int, default=20000, help="gymnasium steps per measurement")
     p.add_argument("--json", default=None)
+    p.add_argument("--plot", default=None, help="write steps/s against batch size as this PNG")
     p.add_argument("--quick", action="store_true")
     args = p.parse_args(argv)
     if args.quick:
@@ -165,6 +166,7 @@ def main(argv=None):
     if not any(r["gymnax"] for r in results["rows"]):
         print("note: gymnax is not installed; its columns are empty")
     write_json(args.json, results)
+    plot_throughput(results["rows"], args.plot, f"raw env throughput, {device}")
     return results
 
 

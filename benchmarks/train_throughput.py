@@ -157,9 +157,9 @@ def main(argv=None):
                   f"{' (' + format(peer['return_min'], '5.0f') + ')' if peer else '':>7}"
                   f"{_g(ratio, '.2f'):>8}"
                   f"{ours['steps_per_s'] / ours['raw_env_steps_per_s']:>15.2e}", flush=True)
-    results = {"device": device, "date": time.strftime("%Y-%m-%d"), "jax": jax.__version__,
-               "args": vars(args), "rows": rows}
-    write_json(args.json, results)
+            results = {"device": device, "date": time.strftime("%Y-%m-%d"),
+                       "jax": jax.__version__, "args": vars(args), "rows": rows}
+            write_json(args.json, results)  # after every row: a run cut short keeps its rows
     return results
 
 

@@ -74,6 +74,15 @@ PRESETS[("a2c", "brax-ant")] = {"total_steps": 50_000_000, "num_envs": 4096, "ro
                                 "normalize_obs": True, "gae_lambda": 0.95,
                                 "normalize_advantages": True, "max_grad_norm": 1.0,
                                 "hidden": (256, 256), "activation": "silu"}
+# Atari (every ALE/ game): the Nature DQN's network and replay ratio (8 sampled transitions per
+# env step: its 32 every 4 steps), here 4 TD steps of batch 128 per update of 64 games; the
+# target copied every 150 updates (9,600 env steps; Nature: 10k); Huber loss; epsilon decayed
+# over 1M env steps to 0.01 (Dopamine / CleanRL); Adam at 1e-4; double DQN.
+PRESETS[("dqn", "ALE/*")] = {"total_steps": 10_000_000, "num_envs": 64, "buffer_size": 200_000,
+                             "batch_size": 128, "learning_starts": 20_000, "gradient_steps": 4,
+                             "target_update_period": 150, "lr": 1e-4, "loss": "huber",
+                             "double": True, "eps_end": 0.01, "exploration_steps": 1_000_000,
+                             "max_grad_norm": 10.0}
 DEFAULT_TOTAL_STEPS = 500_000
 
 
@@ -95,6 +104,7 @@ class RunConfig:
     keep_checkpoints: int = 3
     sweep: dict = dataclasses.field(default_factory=dict)  # {float hyper-parameter: [values]}
     devices: str = "1"  # "all" or N: shard runs (or one run's envs) over N devices
+    time_limit: float = 0.0  # seconds of wall-clock (compile included); 0 = none
     out: str | None = None
 
 
@@ -109,14 +119,41 @@ def algo_config_class(name: str):
 
 
 def preset(algo: str, env_id: str) -> dict[str, Any]:
+    if env_id.startswith("ALE/") and (algo, env_id) not in PRESETS:
+        return dict(PRESETS.get((algo, "ALE/*"), {}))
     return dict(PRESETS.get((algo, env_id), {}))
 
 
-def make_env(run: RunConfig):
+def make_env(run: RunConfig, num_envs: int | None = None):
+    """(env, params) of a run. Batch-level envs need the agent's `num_envs`: an Atari id
+    ('ALE/...') builds ale-py's pool of emulators (envs.atari), a 'gym:<id>' one a gymnasium
+    vector env stepped by host callbacks (envs.gym_import)."""
+    from envs import atari, gym_import
+
     try:
+        if atari.is_atari(run.env):
+            return atari.make(run.env, num_envs or 1, **run.env_params)
+        if gym_import.is_gym_import(run.env):
+            return gym_import.make(run.env, num_envs or 1, **run.env_params)
         return envs.make(run.env, **run.env_params)
-    except ValueError as e:
-        raise ConfigError(str(e)) from None
+    except (ValueError, ImportError) as e:
+        raise ConfigError(str(e).splitlines()[0]) from None
+
+
+# Algorithms that train on Atari (a batch-level env: one seed per process, no vmap over seeds).
+ATARI_ALGOS = ("dqn",)
+
+
+def _validate_batch_env(run: RunConfig, atari: bool) -> None:
+    if atari and run.algo not in ATARI_ALGOS:
+        raise ConfigError(f"{run.algo} does not train on Atari yet; use --algo "
+                          f"{' or '.join(ATARI_ALGOS)}")
+    if run.algo == "a3c":
+        raise ConfigError("a3c steps its own envs per actor; it needs a JAX env")
+    if run.num_seeds != 1 or run.sweep or run.devices != "1":
+        kind = "Atari" if atari else "a gymnasium env"
+        raise ConfigError(f"{kind} runs one seed per process (its envs are host state): "
+                          "--num-seeds 1, no --sweep, --devices 1")
 
 
 # Integer hyper-parameters whose 0 means "not set, use the other option" (see their --help).
@@ -126,7 +163,19 @@ ZERO_MEANS_UNSET = ("exploration_steps",)
 def validate(run: RunConfig, algo_cfg) -> None:
     """Raise ConfigError (one line) for anything that cannot run."""
     algo_module(run.algo)
-    env, env_params = make_env(run)
+    from envs import atari, gym_import
+
+    if atari.is_atari(run.env) or gym_import.is_gym_import(run.env):
+        _validate_batch_env(run, atari.is_atari(run.env))
+    env, env_params = make_env(run, getattr(algo_cfg, "num_envs", None))
+    try:
+        _validate(run, algo_cfg, env, env_params)
+    finally:
+        if hasattr(env, "close"):  # an Atari pool: the run builds its own
+            env.close()
+
+
+def _validate(run: RunConfig, algo_cfg, env, env_params) -> None:
     for name in ("num_seeds", "eval_episodes", "keep_checkpoints"):
         if getattr(run, name) <= 0:
             raise ConfigError(f"--{name.replace('_', '-')} must be positive, got {getattr(run, name)}")
@@ -147,10 +196,13 @@ def validate(run: RunConfig, algo_cfg) -> None:
     if n_devices > 1 and runs == 1 and getattr(algo_cfg, "num_envs", n_devices) % n_devices:
         raise ConfigError(f"--devices {run.devices}: one run's {algo_cfg.num_envs} envs do not "
                           f"split evenly over {n_devices} devices")
+    if not run.time_limit >= 0:
+        raise ConfigError(f"--time-limit must be >= 0 seconds (0: none), got {run.time_limit}")
     for name in ("chunk_updates", "checkpoint_every"):
         if getattr(run, name) < 0:
             raise ConfigError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(run, name)}")
-    space = env.action_space(env_params)
+    space = env.action_space if getattr(env, "is_batch_env", False) else \
+        env.action_space(env_params)
     kind = "discrete" if isinstance(space, Discrete) else "continuous"
     if isinstance(space, Box) and len(space.shape) != 1:
         raise ConfigError(f"{run.env} has a {space.shape}-shaped action space; only vectors work")

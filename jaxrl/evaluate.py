@@ -79,6 +79,42 @@ def _run_episodes(env, env_params, act, policy_params, key, num_episodes, greedy
     return EpisodeResult(ret, length, term, last)
 
 
+def run_batch_env_episodes(vec_env, act, policy_params, key, max_steps: int,
+                           epsilon: float = 0.0) -> EpisodeResult:
+    """One episode in each of a batch-level env's `num_envs` games (Atari): act greedily, or
+    epsilon-greedily (the Atari protocol evaluates at epsilon 0.05, so that a policy that never
+    presses FIRE after a lost life cannot stall a game for 27k steps). Stops when every game
+    is over or after `max_steps`; an unfinished game scores what it has (terminated False)."""
+    n = vec_env.num_envs
+
+    def run(policy_params, key):
+        k_reset, key = jax.random.split(key)
+        obs, state = vec_env.reset(k_reset)
+
+        def body(carry):
+            obs, state, finished, ret, length, t, key = carry
+            key, k_act, k_eps, k_rand, k_env = jax.random.split(key, 5)
+            action = jax.vmap(act, in_axes=(None, 0, 0, None))(
+                policy_params, obs, jax.random.split(k_act, n), True)
+            action = jnp.where(jax.random.uniform(k_eps, (n,)) < epsilon,
+                               vec_env.sample_actions(k_rand), action)
+            obs, state, _, _, _, info = vec_env.step(k_env, state, action)
+            new = info["episode_done"] & ~finished
+            ret = jnp.where(finished, ret, info["episode_return"])
+            length = jnp.where(finished, length, info["episode_length"])
+            return obs, state, finished | new, ret, length, t + 1, key
+
+        def cond(carry):
+            return ~jnp.all(carry[2]) & (carry[5] < max_steps)
+
+        zeros = jnp.zeros(n)
+        carry = (obs, state, jnp.zeros(n, bool), zeros, zeros.astype(jnp.int32), 0, key)
+        _, _, finished, ret, length, _, _ = jax.lax.while_loop(cond, body, carry)
+        return EpisodeResult(ret, length, finished, zeros)
+
+    return jax.jit(run)(policy_params, key)
+
+
 def evaluate_seeds(algo, env, env_params, states, key, num_episodes: int = 32, greedy=True):
     """Greedy episodes for every seed of a vmapped training state: EpisodeResult [S, episodes]."""
     params = jax.vmap(algo.policy_params)(states)
@@ -126,6 +162,7 @@ def record_episode(env, env_params, act, policy_params, key, renderer, max_frame
 
 def main(argv=None) -> int:
     import argparse
+    import dataclasses
     import json
     import os
     import sys
@@ -135,7 +172,7 @@ def main(argv=None) -> int:
     from envs.render import Renderer, can_render, save_gif
     from jaxrl import checkpoint
     from jaxrl.config import ConfigError
-    from jaxrl.train import parse_args, setup
+    from jaxrl.train import evaluate_states, parse_args, setup
 
     p = argparse.ArgumentParser(
         prog="python -m jaxrl.evaluate",
@@ -167,9 +204,12 @@ def main(argv=None) -> int:
         print(f"jaxrl.evaluate: error: {e}", file=sys.stderr)
         return 2
     states = s.trainer.init(jax.random.key(run.seed), s.hp, seeds_per_member=run.num_seeds)
+    fresh = states
     states = checkpoint.restore(saved[-1], states)
-    result = evaluate_seeds(s.algo, s.env, s.env_params, states, jax.random.key(run.seed + 7),
-                            args.episodes)
+    if getattr(s.env, "is_batch_env", False):  # a saved emulator handle is dead
+        states = states.replace(env=fresh.env)
+    result = evaluate_states(dataclasses.replace(run, eval_episodes=args.episodes), s.algo,
+                             s.env, s.env_params, states, jax.random.key(run.seed + 7))
     returns = np.asarray(result.returns)
     ok = success(run.env, result, int(s.env_params.max_steps_in_episode))
     report = {"checkpoint": os.path.basename(saved[-1]), "episodes_per_seed": args.episodes,

@@ -100,11 +100,24 @@ def make_train(algo: Algorithm, num_seeds: int = 1, updates_per_chunk: int = 10,
         state, stacked = jax.lax.scan(lambda s, _: algo.update(s), state, None, updates_per_chunk)
         return state, reduce_metrics(stacked)
 
+    if algo.vmap_seeds:
+        seeds_map = jax.vmap
+    else:  # a batch-level env (Atari) owns host state: one seed, run without vmap
+        if num_seeds != 1:
+            raise ValueError(f"{algo.name} on this env runs one seed per process "
+                             f"(its env steps a host emulator pool), not {num_seeds}")
+
+        def seeds_map(fn):  # the seed axis of size 1, kept so the host code sees [1, ...]
+            def one(*args):
+                out = fn(*jax.tree.map(lambda x: x[0], args))
+                return jax.tree.map(lambda x: x[None], out)
+            return one
+
     def chunk(states):
         counter[0] += 1  # runs only while tracing
-        return jax.vmap(chunk_one)(states)
+        return seeds_map(chunk_one)(states)
 
-    init_batch = jax.jit(jax.vmap(algo.init))
+    init_batch = jax.jit(seeds_map(algo.init))
 
     def init(key, hp: dict | None = None, seeds_per_member: int | None = None):
         """States of `num_seeds` runs; run i uses fold_in(key, i % seeds_per_member), so in a
@@ -163,6 +176,7 @@ class ChunkInfo:
     env_steps: int  # per seed, after this chunk
     wall_time: float  # seconds since the run began (compile included)
     metrics: dict  # {name: np.ndarray [num_seeds]}
+    last: bool = False  # the run stops after this chunk (its end, or the time limit)
 
 
 def run(
@@ -172,9 +186,12 @@ def run(
     callbacks: Sequence[Callable[[ChunkInfo, object], None]] = (),
     start_chunk: int = 0,
     start_time: float | None = None,
+    time_limit: float | None = None,
 ):
     """Call `trainer.chunk` `num_chunks - start_chunk` times; callbacks see each chunk's metrics.
 
+    With `time_limit` (seconds since `start_time`), stop after the first chunk that ends past
+    it; that chunk's `ChunkInfo.last` is True, as the final chunk's always is.
     Returns (final states, list of ChunkInfo). A callback may raise to stop the run.
     """
     t0 = time.perf_counter() if start_time is None else start_time
@@ -182,14 +199,18 @@ def run(
     for i in range(start_chunk, num_chunks):
         states, metrics = trainer.chunk(states)
         metrics = finish_metrics(jax.tree.map(to_host, metrics))
+        wall = time.perf_counter() - t0
         info = ChunkInfo(
             index=i,
             num_chunks=num_chunks,
             env_steps=(i + 1) * trainer.steps_per_chunk,
-            wall_time=time.perf_counter() - t0,
+            wall_time=wall,
             metrics=metrics,
+            last=i == num_chunks - 1 or bool(time_limit and wall >= time_limit),
         )
         history.append(info)
         for cb in callbacks:
             cb(info, states)
+        if info.last:
+            break
     return states, history

@@ -123,9 +123,11 @@ class QCritic(nn.Module):
 
 
 class NatureCNN(nn.Module):
-    """Mnih et al. 2015: conv 8x8/4 32, 4x4/2 64, 3x3/1 64, fc 512; uint8 [.., C, H, W] input."""
+    """Mnih et al. 2015: conv 8x8/4 32, 4x4/2 64, 3x3/1 64, fc 512; uint8 [.., C, H, W] input.
+    `dueling`: value and advantage heads on the 512 features (Wang et al. 2016)."""
 
     out_dim: int
+    dueling: bool = False
 
     @nn.compact
     def __call__(self, x):
@@ -136,4 +138,7 @@ class NatureCNN(nn.Module):
         x = nn.relu(nn.Conv(64, (3, 3), (1, 1), padding="VALID")(x))
         x = x.reshape((*x.shape[:-3], -1))
         x = nn.relu(nn.Dense(512)(x))
-        return nn.Dense(self.out_dim)(x)
+        if not self.dueling:
+            return nn.Dense(self.out_dim)(x)
+        value, advantage = nn.Dense(1)(x), nn.Dense(self.out_dim)(x)
+        return value + advantage - advantage.mean(axis=-1, keepdims=True)

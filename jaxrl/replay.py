@@ -52,13 +52,18 @@ def sample(state: ReplayState, key, batch_size: int):
     return jax.tree.map(lambda buf: buf[idx], state.data)
 
 
-def transition_item(obs, action):
-    """The example item of a transition buffer (one transition, no batch axis)."""
-    return {"obs": obs, "action": action, "reward": jnp.float32(0.0),
+def transition_item(obs, action, masked: bool = False):
+    """The example item of a transition buffer (one transition, no batch axis). Observations
+    keep their dtype (Atari frames stay uint8). `masked` adds a 0/1 "mask" (see `transitions`)."""
+    item = {"obs": obs, "action": action, "reward": jnp.float32(0.0),
             "terminated": jnp.float32(0.0), "next_obs": obs}
+    return {**item, "mask": jnp.float32(0.0)} if masked else item
 
 
-def transitions(traj):
-    """The items of a one-step `rollout` Transition [1, N, ...]: N transitions to `add`."""
-    return {"obs": traj.obs[0], "action": traj.action[0], "reward": traj.reward[0],
-            "terminated": traj.terminated[0].astype(jnp.float32), "next_obs": traj.next_obs[0]}
+def transitions(traj, masked: bool = False):
+    """The items of a one-step `rollout` Transition [1, N, ...]: N transitions to `add`.
+    `masked`: keep `traj.valid` as "mask", which the losses use as a weight (an env's reset
+    step, such as ale-py's after game over, is stored but weighs nothing)."""
+    items = {"obs": traj.obs[0], "action": traj.action[0], "reward": traj.reward[0],
+             "terminated": traj.terminated[0].astype(jnp.float32), "next_obs": traj.next_obs[0]}
+    return {**items, "mask": traj.valid[0].astype(jnp.float32)} if masked else items

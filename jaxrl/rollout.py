@@ -25,6 +25,7 @@ class VecEnv:
         self.env = EpisodeStats(ClipAction(env))
         self.params = params
         self.num_envs = num_envs
+        self.masks_steps = False  # every step is a transition (see envs.atari for one that is not)
         self.action_space = env.action_space(params)
         self.observation_space = env.observation_space(params)
         self.discrete = isinstance(self.action_space, Discrete)
@@ -49,6 +50,17 @@ class VecEnv:
         return jax.vmap(self.action_space.sample)(keys)
 
 
+def vec_env_for(env, params, num_envs: int):
+    """`VecEnv(env, params, num_envs)`, or `env` itself where it is already a batch-level env
+    (such as `envs.atari.AtariVecEnv`, which steps its own pool of `num_envs` games)."""
+    if not getattr(env, "is_batch_env", False):
+        return VecEnv(env, params, num_envs)
+    if env.num_envs != num_envs:
+        raise ValueError(f"{env.id} was built with {env.num_envs} envs but the agent's config "
+                         f"asks for num_envs={num_envs}")
+    return env
+
+
 @struct.dataclass
 class Transition:
     obs: jax.Array  # [T, N, *obs_shape]
@@ -62,6 +74,7 @@ class Transition:
     episode_return: jax.Array  # [T, N], the finished episode's return where episode_done
     episode_length: jax.Array  # [T, N]
     episode_success: jax.Array  # [T, N] the finished episode met the env's success rule
+    valid: jax.Array = None  # [T, N] a transition of the game (False on a batch env's reset step)
 
 
 @struct.dataclass
@@ -96,6 +109,7 @@ def rollout(vec_env: VecEnv, policy_fn: PolicyFn, carry: EnvCarry, key, num_step
             episode_length=info["episode_length"],
             episode_success=info["episode_done"] & vec_env.episode_success(
                 info["episode_return"], info["episode_length"], term, reward),
+            valid=info["valid"] if "valid" in info else jnp.ones_like(term),
         )
         return EnvCarry(env_state, obs), tr
 

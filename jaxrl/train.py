@@ -48,6 +48,8 @@ RUN_FLAGS = {
     "keep_checkpoints": (int, "how many of the newest checkpoints to keep"),
     "devices": (str, "'all' or N: shard the seeds (or one seed's envs) over that many devices "
                      "with jax.sharding"),
+    "time_limit": (float, "stop after the chunk that ends past this many seconds of "
+                          "wall-clock, compile included, then evaluate (0: no limit)"),
     "out": (str, "run folder (default runs/<env>_<algo>_<time>)"),
 }
 # Several processes (hosts): jax.distributed; also read from JAX_COORDINATOR_ADDRESS,
@@ -105,7 +107,8 @@ def build_parser(algo: str) -> argparse.ArgumentParser:
                      help="also write TensorBoard event files to RUN_DIR/tensorboard "
                      "(needs tensorboardX: pip install tensorboardX)")
     run.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR from its "
-                     "last checkpoint to its original budget (no other flags but --quiet)")
+                     "last checkpoint to its original budget (other flags: --quiet, --devices, "
+                     "--time-limit for this session)")
     run.add_argument("--quiet", action="store_true", help="no progress bar, only the summary")
     run.add_argument("--coordinator", metavar="HOST:PORT", help="multi-host: the address of "
                      "process 0, for jax.distributed (or JAX_COORDINATOR_ADDRESS)")
@@ -136,11 +139,11 @@ def parse_args(argv: list[str]) -> tuple[RunConfig, object, dict]:
     file_values: dict = {}
     resume = getattr(known, "resume", None)
     if resume:
-        allowed = ("--resume", "--quiet", "--devices", *DISTRIBUTED_FLAGS)
+        allowed = ("--resume", "--quiet", "--devices", "--time-limit", *DISTRIBUTED_FLAGS)
         others = [a for a in argv if a.startswith("--") and a.split("=")[0] not in allowed]
         if others:
-            raise ConfigError(f"--resume takes no other flags than --quiet, --devices and the "
-                              f"multi-host ones, got {others[0]}")
+            raise ConfigError(f"--resume takes no other flags than --quiet, --devices, "
+                              f"--time-limit and the multi-host ones, got {others[0]}")
         if not os.path.isfile(os.path.join(resume, "config.json")):
             raise ConfigError(f"--resume {resume}: no config.json there, so no run to resume")
         known.config = os.path.join(resume, "config.json")
@@ -222,6 +225,8 @@ def parse_args(argv: list[str]) -> tuple[RunConfig, object, dict]:
         run.out = resume
         if "devices" in args:  # a checkpoint restores onto another device count
             run.devices = args["devices"]
+        if "time_limit" in args:  # this session's limit; the saved one otherwise
+            run.time_limit = args["time_limit"]
     extra["distributed"] = {k: args[k] for k in ("coordinator", "num_processes", "process_id")
                             if k in args}
     return run, algo_cfg, extra
@@ -235,7 +240,8 @@ def resolved_config(run: RunConfig, algo_cfg) -> dict:
 
 def prepare_out_dir(run: RunConfig) -> str:
     out = run.out or os.path.join(
-        "runs", f"{run.env}_{run.algo}_{datetime.datetime.now():%Y%m%d-%H%M%S}"
+        "runs", f"{run.env.replace('/', '-').replace(':', '-')}_{run.algo}_"
+                f"{datetime.datetime.now():%Y%m%d-%H%M%S}"
     )
     if os.path.exists(os.path.join(out, "config.json")):
         raise ConfigError(f"{out} already holds a run; choose another --out")
@@ -289,7 +295,7 @@ def setup(run: RunConfig, algo_cfg):
 
     from jaxrl import loop
 
-    env, env_params = make_env(run)
+    env, env_params = make_env(run, getattr(algo_cfg, "num_envs", None))
     algo = algo_module(run.algo).make(env, env_params, algo_cfg, total_steps=run.total_steps)
     wanted_chunk = run.chunk_updates or max(1, run.total_steps // algo.steps_per_update // 20)
     updates_per_chunk, num_chunks = loop.plan_chunks(
@@ -301,6 +307,28 @@ def setup(run: RunConfig, algo_cfg):
     return types.SimpleNamespace(env=env, env_params=env_params, algo=algo, trainer=trainer, hp=hp,
                                  members=members, num_runs=num_runs, num_chunks=num_chunks,
                                  updates_per_chunk=updates_per_chunk)
+
+
+def evaluate_states(run: RunConfig, algo, env, env_params, states, key):
+    """The end-of-run evaluation, EpisodeResult [seeds, episodes]: greedy episodes of a JAX
+    env; for a batch-level env, one episode in each of a fresh pool of `eval_episodes` envs,
+    played at the env's `eval_epsilon` (Atari: 0.05, the Nature DQN's protocol; `eval_epsilon`
+    in the summary says which)."""
+    import jax
+
+    from jaxrl import evaluate
+
+    if not getattr(env, "is_batch_env", False):
+        return evaluate.evaluate_seeds(algo, env, env_params, states, key, run.eval_episodes)
+    eval_env, _ = make_env(run, run.eval_episodes)
+    try:
+        params = jax.tree.map(lambda x: x[0], algo.policy_params(states))
+        result = evaluate.run_batch_env_episodes(eval_env, algo.act, params, key,
+                                                 int(env_params.max_steps_in_episode),
+                                                 eval_env.eval_epsilon)
+    finally:
+        eval_env.close()
+    return jax.tree.map(lambda x: x[None], result)
 
 
 def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = None,
@@ -343,7 +371,10 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
     ckpt_dir = os.path.join(out_dir, "checkpoints") if out_dir else None
     if resume and ckpt_dir and checkpoint.list_checkpoints(ckpt_dir):
         latest = checkpoint.list_checkpoints(ckpt_dir)[-1]
+        fresh = states
         states = checkpoint.restore(latest, states)
+        if getattr(env, "is_batch_env", False):  # the saved emulator handle is dead: the
+            states = states.replace(env=fresh.env)  # restored run plays on from fresh games
         start_chunk = checkpoint.chunk_of(latest) + 1
         if not quiet:
             print(f"resuming from {latest} (chunk {start_chunk} of {num_chunks})", flush=True)
@@ -376,7 +407,7 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
         every = run.checkpoint_every
 
         def save_checkpoint(info, states):
-            if info.index == info.num_chunks - 1 or (every and (info.index + 1) % every == 0):
+            if info.last or (every and (info.index + 1) % every == 0):
                 checkpoint.save(ckpt_dir, info.index, states, keep=run.keep_checkpoints)
 
         callbacks.append(save_checkpoint)
@@ -388,7 +419,8 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
         callbacks.append(tb)
     try:
         states, history = loop.run(trainer, states, num_chunks, callbacks,
-                                   start_chunk=start_chunk, start_time=t0)
+                                   start_chunk=start_chunk, start_time=t0,
+                                   time_limit=run.time_limit or None)
         jax.block_until_ready(states)
     finally:
         progress.close()
@@ -398,10 +430,12 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
             tb.close()
     train_s = time.perf_counter() - t0
     run_s = time.perf_counter() - t_run
+    chunks_run = len(history)
+    stopped_early = start_chunk + chunks_run < num_chunks  # the time limit
+    steps_per_seed = (start_chunk + chunks_run) * trainer.steps_per_chunk
 
-    result = evaluate.evaluate_seeds(
-        algo, env, env_params, states, jax.random.key(run.seed + 1_000_003), run.eval_episodes
-    )
+    result = evaluate_states(run, algo, env, env_params, states,
+                             jax.random.key(run.seed + 1_000_003))
     result = jax.tree.map(sharding.to_host, result)  # gathered over processes
     returns = np.asarray(result.returns)  # [seeds, episodes]
     success = evaluate.success(run.env, result, int(env_params.max_steps_in_episode))
@@ -413,11 +447,13 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
         "env_steps_per_seed": steps_per_seed,
         "train_seconds": round(train_s, 3),
         "compile_seconds": round(compile_s, 3),
-        "steps_per_second": round((num_chunks - start_chunk) * trainer.steps_per_chunk
+        "stopped_by_time_limit": stopped_early,
+        "steps_per_second": round(chunks_run * trainer.steps_per_chunk
                                   * num_runs / max(run_s, 1e-9)),
         "resumed_at_chunk": start_chunk,
         "compiles": trainer.traces,
         "eval_episodes_per_seed": run.eval_episodes,
+        "eval_epsilon": getattr(env, "eval_epsilon", 0.0),
         "eval_return_mean": float(returns.mean()),
         "eval_return_per_seed": [round(float(x), 3) for x in returns.mean(axis=1)],
         "eval_success_rate_per_seed": None if success is None
@@ -461,8 +497,11 @@ def report(summary: dict, out_dir: str | None) -> None:
     print(f"trained {runs} x {summary['env_steps_per_seed']:,} steps in "
           f"{summary['train_seconds']:.1f} s (compile {summary['compile_seconds']:.1f} s, "
           f"{summary['compiles']} compile of the training chunk), "
-          f"{summary['steps_per_second']:,} env steps/s after compile")
-    line = (f"greedy evaluation, {summary['eval_episodes_per_seed']} episodes per seed: "
+          f"{summary['steps_per_second']:,} env steps/s after compile"
+          + (", stopped by --time-limit" if summary.get("stopped_by_time_limit") else ""))
+    eps = summary.get("eval_epsilon")
+    greedy = f"epsilon-greedy ({eps})" if eps else "greedy"
+    line = (f"{greedy} evaluation, {summary['eval_episodes_per_seed']} episodes per seed: "
             f"mean return {per_seed.mean():.1f}")
     if len(per_seed) > 1:
         line += f" (per seed min {per_seed.min():.1f}, max {per_seed.max():.1f})"

@@ -18,10 +18,13 @@ def test_a3c_vs_a2c_quick():
     assert runs["a2c"]["staleness_mean"] == 0.0
 
 
-def test_env_throughput_quick():
+def test_env_throughput_quick(tmp_path):
     import env_throughput
 
-    results = env_throughput.main(["--quick", "--envs", "CartPole-v1,Pendulum-v1"])
+    png = tmp_path / "throughput.png"
+    results = env_throughput.main(["--quick", "--envs", "CartPole-v1,Pendulum-v1",
+                                   "--plot", str(png)])
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"  # the plot of steps/s against batch
     rows = results["rows"]
     assert {r["env"] for r in rows} == {"CartPole-v1", "Pendulum-v1"}
     assert all(r["ours"]["steps_per_s"] > 0 for r in rows)
@@ -100,3 +103,40 @@ def test_landers_quick():
     (row,) = landers.main(["--quick"])["rows"]
     assert row["env"] == "LunarLander-v3" and row["seeds"] == 2
     assert len(row["successes_per_seed"]) == 2 and row["train_s_with_compile"] > 0
+
+
+def test_pendulum_optimum_quick():
+    """The DP bound's greedy policy really swings up and balances: a coarse grid's rollouts score
+    far above a random policy (about -1200) and beside the grid's own estimate."""
+    import pendulum_optimum
+
+    out = pendulum_optimum.main(["--grid", "64,41,11", "--episodes", "50"]) or {}
+    assert out["return_mean"] > -200, out
+    assert abs(out["return_mean"] - out["estimate_mean"]) < 25, out
+    assert 0.5 < out["success_rate"] < 0.95, out
+
+
+def test_atari_quick(tmp_path):
+    import pytest
+
+    pytest.importorskip("ale_py")
+    import atari
+
+    results = atari.main(["--quick", "--out", str(tmp_path)])
+    (env_row,) = results["env"]
+    assert env_row["ours"]["steps_per_s"] > 0 and env_row["ale_host"]["steps_per_s"] > 0
+    assert env_row["ratio_vs_gymnasium"] > 0
+    (train_row,) = results["train"]
+    assert "failed" not in train_row, train_row
+    assert train_row["frames"] >= 4 * 1024 and train_row["eval_episodes"] == 1
+    assert (tmp_path / "pong" / "summary.json").exists()
+
+
+def test_last_episodes_mean_weights_chunks_by_their_episodes(tmp_path):
+    import atari
+
+    path = tmp_path / "metrics.csv"
+    path.write_text("chunk,episodes,episode_return\n0,50,-21\n1,0,nan\n2,60,-10\n3,40,0\n")
+    # Newest first until 100 episodes: 40 x 0 + 60 x -10 = -600 over 100.
+    assert atari.last_episodes_mean(str(path)) == -6.0
+    assert atari.last_episodes_mean(str(path), episodes=150) == (-600 - 50 * 21) / 150

@@ -26,7 +26,7 @@ from jaxrl.agents.common import (
     hyperparams,
     make_optimizer,
 )
-from jaxrl.rollout import EnvCarry, Transition, VecEnv, episode_metrics, rollout
+from jaxrl.rollout import EnvCarry, Transition, VecEnv, episode_metrics, rollout, vec_env_for
 
 
 @dataclasses.dataclass(frozen=True)
@@ -90,7 +90,7 @@ def actor_critic_loss(ac: ActorCritic, params, traj, adv, targets, hp, normalize
 
 
 def make(env, env_params, config: A2CConfig = A2CConfig(), total_steps: int | None = None) -> Algorithm:
-    vec_env = VecEnv(env, env_params, config.num_envs)
+    vec_env = vec_env_for(env, env_params, config.num_envs)
     ac = ActorCritic(vec_env, config.hidden, config.activation, config.normalize_obs)
     num_updates = num_updates_for(total_steps, config.num_envs * config.rollout_len)
 
@@ -128,4 +128,5 @@ def make(env, env_params, config: A2CConfig = A2CConfig(), total_steps: int | No
         act=ac.act,
         policy_params=lambda state: state.params,
         steps_per_update=config.num_envs * config.rollout_len,
+        vmap_seeds=not getattr(vec_env, "is_batch_env", False),
     )

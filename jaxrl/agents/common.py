@@ -46,6 +46,7 @@ class Algorithm:
     act: Callable
     policy_params: Callable
     steps_per_update: int  # env steps of one `update` (all envs together)
+    vmap_seeds: bool = True  # False where the env is a batch-level env with host state (Atari)
 
 
 OPTIMIZERS = ("adam", "rmsprop", "sgd")

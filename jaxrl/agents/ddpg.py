@@ -19,7 +19,7 @@ from flax import struct
 from jaxrl import losses, replay
 from jaxrl.agents.common import Algorithm, apply_gradients, field, hyperparams, make_optimizer
 from jaxrl.networks import DeterministicActor, QCritic
-from jaxrl.rollout import EnvCarry, VecEnv, episode_metrics, rollout
+from jaxrl.rollout import EnvCarry, episode_metrics, rollout, vec_env_for
 
 NOISES = ("gaussian", "ou")
 
@@ -100,7 +100,7 @@ def actor_loss(actor, critics: Critics, actor_params, critic_params, obs):
 
 def make(env, env_params, config: DDPGConfig = DDPGConfig(), total_steps: int | None = None
          ) -> Algorithm:
-    vec_env = VecEnv(env, env_params, config.num_envs)
+    vec_env = vec_env_for(env, env_params, config.num_envs)
     if vec_env.discrete:
         raise ValueError("ddpg needs a continuous action space")
     if config.noise not in NOISES:
@@ -225,4 +225,5 @@ def make(env, env_params, config: DDPGConfig = DDPGConfig(), total_steps: int | 
         act=act,
         policy_params=lambda state: state.actor,
         steps_per_update=config.num_envs,
+        vmap_seeds=not getattr(vec_env, "is_batch_env", False),
     )

@@ -19,8 +19,8 @@ from flax import struct
 
 from jaxrl import losses, replay
 from jaxrl.agents.common import Algorithm, apply_gradients, field, hyperparams, make_optimizer
-from jaxrl.networks import QNet
-from jaxrl.rollout import EnvCarry, VecEnv, episode_metrics, rollout
+from jaxrl.networks import NatureCNN, QNet
+from jaxrl.rollout import EnvCarry, episode_metrics, rollout, vec_env_for
 
 
 @dataclasses.dataclass(frozen=True)
@@ -74,20 +74,27 @@ def dqn_loss(q_net, params, target_params, batch, hp, double: bool, kind: str):
     else:
         target = losses.q_learning_target(batch["reward"], discount, q_t)
     err = losses.td_error(q_tm1, batch["action"], target)
-    loss = jnp.mean(losses.huber(err) if kind == "huber" else 0.5 * err**2)
+    per_item = losses.huber(err) if kind == "huber" else 0.5 * err**2
+    if "mask" in batch:  # a batch env's reset steps are not transitions: they weigh nothing
+        loss = jnp.sum(per_item * batch["mask"]) / jnp.maximum(jnp.sum(batch["mask"]), 1.0)
+    else:
+        loss = jnp.mean(per_item)
     return loss, {"loss": loss, "q_mean": jnp.mean(q_tm1)}
 
 
 def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | None = None
          ) -> Algorithm:
-    vec_env = VecEnv(env, env_params, config.num_envs)
+    vec_env = vec_env_for(env, env_params, config.num_envs)
     if not vec_env.discrete:
         raise ValueError("dqn needs a discrete action space")
     if config.loss not in ("huber", "mse"):
         raise ValueError(f"unknown loss {config.loss!r}; choose huber or mse")
     if config.batch_size > config.buffer_size or config.num_envs > config.buffer_size:
         raise ValueError("buffer_size must be at least batch_size and num_envs")
-    q_net = QNet(vec_env.action_dim, tuple(config.hidden), config.activation, config.dueling)
+    image = len(vec_env.obs_shape) == 3  # [C, H, W] frames: the Nature CNN
+    q_net = (NatureCNN(vec_env.action_dim, config.dueling) if image else
+             QNet(vec_env.action_dim, tuple(config.hidden), config.activation, config.dueling))
+    masked = vec_env.masks_steps
     budget = float(total_steps or 100_000)
 
     def tx(hp):
@@ -109,20 +116,18 @@ def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | No
         k_net, k_env, key = jax.random.split(key, 3)
         obs, env_state = vec_env.reset(k_env)
         params = q_net.init(k_net, obs[0])
-        example = replay.transition_item(obs[0], jnp.int32(0))
+        example = replay.transition_item(obs[0], jnp.int32(0), masked)
         return DQNState(params, params, tx(hp).init(params),
                         replay.init(example, config.buffer_size), EnvCarry(env_state, obs), key,
                         hp, jnp.int32(0))
 
-    def learn(state, key):
-        batch = replay.sample(state.buffer, key, config.batch_size)
+    def learn(carry, batch):
+        params, opt_state, target_params, hp = carry
         grads, metrics = jax.grad(dqn_loss, argnums=1, has_aux=True)(
-            q_net, state.params, state.target_params, batch, state.hp, config.double, config.loss
+            q_net, params, target_params, batch, hp, config.double, config.loss
         )
-        params, opt_state = apply_gradients(
-            tx(state.hp), grads, state.opt_state, state.params, state.hp["lr"]
-        )
-        return state.replace(params=params, opt_state=opt_state), metrics
+        params, opt_state = apply_gradients(tx(hp), grads, opt_state, params, hp["lr"])
+        return (params, opt_state, target_params, hp), metrics
 
     def update(state: DQNState):
         key, k_roll, k_learn = jax.random.split(state.key, 3)
@@ -131,19 +136,27 @@ def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | No
         policy = lambda k, obs: (  # noqa: E731
             act(state.params, obs, k, greedy=False, eps=eps), jnp.zeros(obs.shape[0]))
         env_carry, traj = rollout(vec_env, policy, state.env, k_roll, 1)
-        items = replay.transitions(traj)
+        items = replay.transitions(traj, masked)
         state = state.replace(buffer=replay.add(state.buffer, items), env=env_carry, key=key)
 
-        def train(state):
+        # Only the learner's leaves go through the cond and the scan: a large buffer (Atari
+        # frames) in their operands is copied on some backends. The minibatches are drawn first.
+        def train(operands):
+            params, opt_state, buffer = operands
             keys = jax.random.split(k_learn, config.gradient_steps)
-            state, metrics = jax.lax.scan(learn, state, keys)
-            return state, jax.tree.map(jnp.mean, metrics)
+            batches = jax.vmap(lambda k: replay.sample(buffer, k, config.batch_size))(keys)
+            (params, opt_state, _, _), metrics = jax.lax.scan(
+                learn, (params, opt_state, state.target_params, state.hp), batches)
+            return (params, opt_state), jax.tree.map(jnp.mean, metrics)
 
-        def skip(state):
-            return state, {"loss": jnp.float32(0.0), "q_mean": jnp.float32(0.0)}
+        def skip(operands):
+            params, opt_state, _ = operands
+            return (params, opt_state), {"loss": jnp.float32(0.0), "q_mean": jnp.float32(0.0)}
 
         ready = state.buffer.size >= config.learning_starts
-        state, metrics = jax.lax.cond(ready, train, skip, state)
+        (params, opt_state), metrics = jax.lax.cond(
+            ready, train, skip, (state.params, state.opt_state, state.buffer))
+        state = state.replace(params=params, opt_state=opt_state)
         updates = state.updates + 1
         # tau < 1: Polyak every update; tau = 1: a hard copy every target_update_period updates.
         copy_now = (state.hp["tau"] < 1.0) | (updates % config.target_update_period == 0)
@@ -160,4 +173,5 @@ def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | No
         act=act,
         policy_params=lambda state: state.params,
         steps_per_update=config.num_envs,
+        vmap_seeds=not getattr(vec_env, "is_batch_env", False),
     )

@@ -24,7 +24,7 @@ from jaxrl.agents.common import (
     field,
     make_optimizer,
 )
-from jaxrl.rollout import VecEnv, episode_metrics, rollout
+from jaxrl.rollout import episode_metrics, rollout, vec_env_for
 
 
 @dataclasses.dataclass(frozen=True)
@@ -62,7 +62,7 @@ def ppo_loss(ac, params, batch, adv, targets, hp):
 
 
 def make(env, env_params, config: PPOConfig = PPOConfig(), total_steps: int | None = None) -> Algorithm:
-    vec_env = VecEnv(env, env_params, config.num_envs)
+    vec_env = vec_env_for(env, env_params, config.num_envs)
     ac = ActorCritic(vec_env, config.hidden, config.activation, config.normalize_obs)
     num_updates = num_updates_for(total_steps, config.num_envs * config.rollout_len)
     batch_size = config.num_envs * config.rollout_len
@@ -119,4 +119,5 @@ def make(env, env_params, config: PPOConfig = PPOConfig(), total_steps: int | No
         act=ac.act,
         policy_params=lambda state: state.params,
         steps_per_update=batch_size,
+        vmap_seeds=not getattr(vec_env, "is_batch_env", False),
     )

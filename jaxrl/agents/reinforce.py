@@ -27,7 +27,7 @@ from jaxrl.agents.common import (
     make_optimizer,
     num_updates_for,
 )
-from jaxrl.rollout import Transition, VecEnv, episode_metrics, rollout
+from jaxrl.rollout import Transition, episode_metrics, rollout, vec_env_for
 
 BASELINES = ("value", "mean", "none")
 
@@ -89,7 +89,7 @@ def make(env, env_params, config: ReinforceConfig = ReinforceConfig(),
          total_steps: int | None = None) -> Algorithm:
     if config.baseline not in BASELINES:
         raise ValueError(f"unknown baseline {config.baseline!r}; choose one of {BASELINES}")
-    vec_env = VecEnv(env, env_params, config.num_envs)
+    vec_env = vec_env_for(env, env_params, config.num_envs)
     ac = ActorCritic(vec_env, config.hidden, config.activation)
     num_updates = num_updates_for(total_steps, config.num_envs * config.rollout_len)
 
@@ -124,4 +124,5 @@ def make(env, env_params, config: ReinforceConfig = ReinforceConfig(),
         act=ac.act,
         policy_params=lambda state: state.params,
         steps_per_update=config.num_envs * config.rollout_len,
+        vmap_seeds=not getattr(vec_env, "is_batch_env", False),
     )
