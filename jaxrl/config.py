@@ -38,7 +38,8 @@ DEFAULT_ENV = "CartPole-v1"
 # Flags and config files override these.
 PRESETS: dict[tuple[str, str], dict[str, Any]] = {
     ("ppo", "CartPole-v1"): {"total_steps": 200_000},
-    ("a2c", "CartPole-v1"): {"total_steps": 500_000, "lr": 1e-3},
+    # Standardised advantages: 8 of 8 seeds at 500 (without: 2 of 4 at jax 0.9.2 / flax 0.12.6).
+    ("a2c", "CartPole-v1"): {"total_steps": 500_000, "lr": 1e-3, "normalize_advantages": True},
     ("reinforce", "CartPole-v1"): {"total_steps": 500_000, "lr": 5e-3},
     ("a2c", "Acrobot-v1"): {"total_steps": 500_000, "lr": 1e-3},
     ("a3c", "CartPole-v1"): {"total_steps": 500_000, "lr": 5e-4, "optimizer": "adam"},
@@ -78,11 +79,19 @@ PRESETS[("a2c", "brax-ant")] = {"total_steps": 50_000_000, "num_envs": 4096, "ro
 # env step: its 32 every 4 steps), here 4 TD steps of batch 128 per update of 64 games; the
 # target copied every 150 updates (9,600 env steps; Nature: 10k); Huber loss; epsilon decayed
 # over 1M env steps to 0.01 (Dopamine / CleanRL); Adam at 1e-4; double DQN.
-PRESETS[("dqn", "ALE/*")] = {"total_steps": 10_000_000, "num_envs": 64, "buffer_size": 200_000,
+PRESETS[("dqn", "ALE/*")] = {"total_steps": 10_000_000, "num_envs": 64, "buffer_size": 100_000,
                              "batch_size": 128, "learning_starts": 20_000, "gradient_steps": 4,
                              "target_update_period": 150, "lr": 1e-4, "loss": "huber",
                              "double": True, "eps_end": 0.01, "exploration_steps": 1_000_000,
                              "max_grad_norm": 10.0}
+# A2C on Atari: Mnih et al. 2016's synchronous setting (16 games, 5-step returns, RMSProp 7e-4,
+# entropy 0.01, gradient clip 0.5), as OpenAI baselines runs it. REINFORCE: 128-step windows, only
+# the steps whose life (the learning episode) ends inside the window count.
+PRESETS[("a2c", "ALE/*")] = {"total_steps": 10_000_000, "num_envs": 16, "rollout_len": 5,
+                             "optimizer": "rmsprop", "lr": 7e-4, "ent_coef": 0.01,
+                             "vf_coef": 0.5, "max_grad_norm": 0.5}
+PRESETS[("reinforce", "ALE/*")] = {"total_steps": 10_000_000, "num_envs": 16, "rollout_len": 128,
+                                   "lr": 1e-4, "ent_coef": 0.01, "max_grad_norm": 0.5}
 DEFAULT_TOTAL_STEPS = 500_000
 
 
@@ -141,7 +150,7 @@ def make_env(run: RunConfig, num_envs: int | None = None):
 
 
 # Algorithms that train on Atari (a batch-level env: one seed per process, no vmap over seeds).
-ATARI_ALGOS = ("dqn",)
+ATARI_ALGOS = ("dqn", "a2c", "reinforce")
 
 
 def _validate_batch_env(run: RunConfig, atari: bool) -> None:

@@ -36,17 +36,20 @@ class MLP(nn.Module):
 
 
 class PolicyNet(nn.Module):
-    """obs -> action distribution: Categorical logits, or a Gaussian with a learned log-std."""
+    """obs -> action distribution: Categorical logits, or a Gaussian with a learned log-std.
+    `image`: uint8 [.., C, H, W] frames through the Nature CNN instead of the MLP."""
 
     action_dim: int
     discrete: bool
     hidden: Sequence[int] = (64, 64)
     activation: str = "tanh"
     init_log_std: float = 0.0
+    image: bool = False
 
     @nn.compact
     def __call__(self, obs):
-        out = MLP(self.hidden, self.action_dim, self.activation, out_scale=0.01)(obs)
+        out = (NatureCNN(self.action_dim)(obs) if self.image else
+               MLP(self.hidden, self.action_dim, self.activation, out_scale=0.01)(obs))
         if self.discrete:
             return Categorical(out)
         log_std = self.param(
@@ -56,13 +59,16 @@ class PolicyNet(nn.Module):
 
 
 class ValueNet(nn.Module):
-    """obs -> scalar state value."""
+    """obs -> scalar state value (`image`: through the Nature CNN)."""
 
     hidden: Sequence[int] = (64, 64)
     activation: str = "tanh"
+    image: bool = False
 
     @nn.compact
     def __call__(self, obs):
+        if self.image:
+            return NatureCNN(1)(obs)[..., 0]
         return MLP(self.hidden, 1, self.activation, out_scale=1.0)(obs)[..., 0]
 
 

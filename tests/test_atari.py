@@ -163,6 +163,53 @@ def test_dqn_smoke_run_through_the_cli_stopped_by_time_and_resumed(tmp_path):
     assert (out / "learning_curve.png").stat().st_size > 0
 
 
+@pytest.mark.parametrize("algo", ["a2c", "reinforce"])
+def test_on_policy_agents_run_on_atari_with_the_cnn_and_the_reset_step_masked(algo, tmp_path):
+    from jaxrl.train import main, parse_args, setup
+
+    flags = ["--algo", algo, "--env", "ALE/Pong-v5", "--total-steps", "256", "--num-envs", "4",
+             "--rollout-len", "16", "--eval-episodes", "1", "--chunk-updates", "4",
+             "--env-param", "max_episode_frames=400"]
+    run, cfg, _ = parse_args(flags)
+    s = setup(run, cfg)
+    params = s.trainer.init(jax.random.key(0)).params
+    assert "Conv_0" in params["policy"]["params"]["NatureCNN_0"]  # the Nature CNN, not an MLP
+    s.env.close()
+    assert main([*flags, "--out", str(tmp_path / "run"), "--quiet"]) == 0
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["compiles"] == 1 and np.isfinite(summary["eval_return_mean"])
+
+
+def test_masked_actor_critic_loss_ignores_masked_steps():
+    """The A2C loss with a mask equals the loss of the unmasked steps alone."""
+    from jaxrl.agents.a2c import actor_critic_loss
+    from jaxrl.agents.common import ActorCritic
+    from jaxrl.rollout import Transition
+
+    class Spec:  # what ActorCritic reads of a vec env
+        action_dim, discrete, obs_shape = 3, True, (2,)
+
+    ac = ActorCritic(Spec(), (8,), "tanh")
+    params = ac.init(jax.random.key(0))
+    k = jax.random.split(jax.random.key(1), 4)
+    obs = jax.random.normal(k[0], (4, 2, 2))
+    action = jax.random.randint(k[1], (4, 2), 0, 3)
+    adv, targets = jax.random.normal(k[2], (4, 2)), jax.random.normal(k[3], (4, 2))
+    mask = jnp.array([[1, 1], [1, 0], [1, 1], [0, 1]], bool)
+    z = jnp.zeros((4, 2))
+    traj = Transition(obs, action, z, z.astype(bool), z.astype(bool), obs, z, z.astype(bool), z,
+                      z.astype(jnp.int32), z.astype(bool))
+    hp = {"vf_coef": 0.5, "ent_coef": 0.01}
+    masked, _ = actor_critic_loss(ac, params, traj, adv, targets, hp, True, mask)
+    keep = np.nonzero(np.asarray(mask).reshape(-1))[0]
+    flat = jax.tree.map(lambda x: x.reshape((8, *x.shape[2:]))[keep][:, None], traj)
+    alone, _ = actor_critic_loss(ac, params, flat, adv.reshape(8)[keep][:, None],
+                                 targets.reshape(8)[keep][:, None], hp, True)
+    np.testing.assert_allclose(masked, alone, rtol=1e-5)
+    unmasked, _ = actor_critic_loss(ac, params, traj, adv, targets, hp, True)
+    assert abs(float(unmasked) - float(masked)) > 1e-4  # the mask changes the loss
+
+
 def test_atari_refuses_what_it_cannot_run(capsys):
     from jaxrl.train import main
 

@@ -77,14 +77,16 @@ def advantages(ac: ActorCritic, params, traj: Transition, hp):
     return losses.gae_advantages(reward, value_tm1, value_t, discount, cont, hp["gae_lambda"])
 
 
-def actor_critic_loss(ac: ActorCritic, params, traj, adv, targets, hp, normalize_adv=False):
-    """A2C / A3C loss of one batch. Returns (loss, metrics)."""
+def actor_critic_loss(ac: ActorCritic, params, traj, adv, targets, hp, normalize_adv=False,
+                      mask=None):
+    """A2C / A3C loss of one batch. Returns (loss, metrics). `mask` [T, N]: the steps that
+    count (a batch env's reset step, such as ale-py's after game over, does not)."""
     if normalize_adv:
-        adv = losses.normalize(adv)
+        adv = losses.normalize(adv, mask)
     dist = ac.dist(params, traj.obs)
-    pg = losses.policy_gradient_loss(dist.log_prob(traj.action), adv)
-    vl = losses.value_loss(ac.values(params, traj.obs), targets)
-    ent = -losses.entropy_loss(dist.entropy())
+    pg = losses.policy_gradient_loss(dist.log_prob(traj.action), adv, mask)
+    vl = losses.value_loss(ac.values(params, traj.obs), targets, mask)
+    ent = -losses.entropy_loss(dist.entropy(), mask)
     loss = pg + hp["vf_coef"] * vl - hp["ent_coef"] * ent
     return loss, {"loss": loss, "policy_loss": pg, "value_loss": vl, "entropy": ent}
 
@@ -108,7 +110,8 @@ def make(env, env_params, config: A2CConfig = A2CConfig(), total_steps: int | No
         adv, targets = advantages(ac, params, traj, state.hp)
         grad_fn = jax.grad(actor_critic_loss, argnums=1, has_aux=True)
         grads, metrics = grad_fn(
-            ac, params, traj, adv, targets, state.hp, config.normalize_advantages
+            ac, params, traj, adv, targets, state.hp, config.normalize_advantages,
+            traj.valid if vec_env.masks_steps else None,
         )
         params, opt_state = apply_gradients(
             tx(state.hp), grads, state.opt_state, params,

@@ -96,8 +96,10 @@ class ActorCritic:
     optimizer's step for them is exactly zero); `update_obs_norm` folds a new batch in."""
 
     def __init__(self, vec_env, hidden, activation, normalize_obs: bool = False):
-        self.policy = PolicyNet(vec_env.action_dim, vec_env.discrete, tuple(hidden), activation)
-        self.value = ValueNet(tuple(hidden), activation)
+        image = len(vec_env.obs_shape) == 3  # [C, H, W] frames (Atari): two Nature CNNs
+        self.policy = PolicyNet(vec_env.action_dim, vec_env.discrete, tuple(hidden), activation,
+                                image=image)
+        self.value = ValueNet(tuple(hidden), activation, image=image)
         self.obs_shape = vec_env.obs_shape
         self.discrete = vec_env.discrete
         self.normalize_obs = normalize_obs

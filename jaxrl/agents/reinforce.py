@@ -104,6 +104,8 @@ def make(env, env_params, config: ReinforceConfig = ReinforceConfig(),
         policy = lambda k, obs: ac.sample(state.params, k, obs)  # noqa: E731
         env_carry, traj = rollout(vec_env, policy, state.env, k_roll, config.rollout_len)
         returns, mask = monte_carlo_returns(traj, state.hp["gamma"])
+        if vec_env.masks_steps:  # a batch env's reset step (Atari) is no transition of the game
+            mask = mask & traj.valid
         grads, metrics = jax.grad(reinforce_loss, argnums=1, has_aux=True)(
             ac, state.params, traj, returns, mask, state.hp, config.baseline,
             config.normalize_returns,
