@@ -554,6 +554,8 @@ def main(argv: list[str] | None = None) -> int:
             import envs
 
             print("\n".join(envs.list_envs()))
+            print("ALE/<Game>-v5      Atari through ale-py (pip install -e '.[atari]'): dqn, a2c, "
+                  "reinforce\ngym:<gymnasium id> any gymnasium env, stepped on the host (slow)")
             return 0
         validate(run, algo_cfg)
         if jax.process_count() > 1 and not run.out:
