@@ -64,6 +64,17 @@ def _busiest_line(events, pids):
     return counts.most_common(1)[0][0] if counts else None
 
 
+def _union_us(events) -> float:
+    """Microseconds covered by at least one of the events (their intervals merged)."""
+    covered, end = 0.0, float("-inf")
+    for e in sorted(events, key=lambda e: e["ts"]):
+        start, stop = e["ts"], e["ts"] + e["dur"]
+        if stop > end:
+            covered += stop - max(start, end)
+            end = stop
+    return covered
+
+
 def summarise(events, steps: int, top: int = 12):
     """One device line's events summed by name: count per env step, busy time, the longest."""
     line = _busiest_line(events, _device_pids(events))
@@ -79,7 +90,8 @@ def summarise(events, steps: int, top: int = 12):
     for e in kernels:
         by_name[e["name"]][0] += 1
         by_name[e["name"]][1] += e["dur"]
-    busy = sum(e["dur"] for e in kernels)
+    total = sum(e["dur"] for e in kernels)
+    busy = _union_us(kernels)  # events nest on some lines (CPU thunks): time covered, once
     ranked = sorted(by_name.items(), key=lambda kv: -kv[1][1])
     return {
         "line": threads.get(line, str(line)),
@@ -88,8 +100,9 @@ def summarise(events, steps: int, top: int = 12):
         "span_us": t1 - t0,
         "busy_us": busy,
         "busy_fraction": busy / max(t1 - t0, 1e-9),
-        "mean_kernel_us": busy / len(kernels),
-        "top": [{"name": n[:90], "count": c, "total_us": d, "share": d / busy}
+        "event_us_sum": total,
+        "mean_kernel_us": total / len(kernels),
+        "top": [{"name": n[:90], "count": c, "total_us": d, "share": d / total}
                 for n, (c, d) in ranked[:top]],
     }
 

@@ -140,3 +140,33 @@ def test_last_episodes_mean_weights_chunks_by_their_episodes(tmp_path):
     # Newest first until 100 episodes: 40 x 0 + 60 x -10 = -600 over 100.
     assert atari.last_episodes_mean(str(path)) == -6.0
     assert atari.last_episodes_mean(str(path), episodes=150) == (-600 - 50 * 21) / 150
+
+
+def test_profile_summary_of_a_hand_made_trace():
+    """Two device lines (the busier one is read), a host line (ignored): counts, busy fraction
+    and the ranking by total time, by hand."""
+    import profile_lander
+
+    meta = [{"ph": "M", "name": "process_name", "pid": 1, "args": {"name": "/device:GPU:0"}},
+            {"ph": "M", "name": "process_name", "pid": 2, "args": {"name": "/host:CPU"}},
+            {"ph": "M", "name": "thread_name", "pid": 1, "tid": 7, "args": {"name": "Stream #7"}}]
+    stream = [{"ph": "X", "pid": 1, "tid": 7, "name": n, "ts": ts, "dur": d}
+              for n, ts, d in [("fusion_a", 0, 10), ("fusion_b", 20, 35), ("fusion_a", 60, 20),
+                               ("inner", 65, 5)]]  # nested inside the last fusion_a
+    other = [{"ph": "X", "pid": 1, "tid": 8, "name": "module", "ts": 0, "dur": 80}]
+    host = [{"ph": "X", "pid": 2, "tid": 1, "name": h, "ts": 0, "dur": 5} for h in "abcd"]
+    s = profile_lander.summarise(meta + stream + other + host, steps=3)
+    assert s["line"] == "Stream #7" and s["kernels"] == 4 and s["kernels_per_step"] == 4 / 3
+    assert s["span_us"] == 80 and s["busy_us"] == 65 and s["busy_fraction"] == 65 / 80
+    assert s["event_us_sum"] == 70  # the nested event counts in the sum, not in the busy time
+    assert [(k["name"], k["count"], k["total_us"]) for k in s["top"]] == [
+        ("fusion_b", 1, 35), ("fusion_a", 2, 30), ("inner", 1, 5)]
+
+
+def test_profile_lander_quick():
+    import profile_lander
+
+    results = profile_lander.main(["--quick"])
+    assert [r["num_envs"] for r in results["rows"]] == [16, 64]
+    assert all(r["kernels"] > 0 and 0 < r["busy_fraction"] <= 1.0 for r in results["rows"])
+    assert "fixed_us_per_step" in results
