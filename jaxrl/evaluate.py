@@ -172,7 +172,7 @@ def main(argv=None) -> int:
     from envs.render import Renderer, can_render, save_gif
     from jaxrl import checkpoint
     from jaxrl.config import ConfigError
-    from jaxrl.train import evaluate_states, parse_args, setup
+    from jaxrl.train import evaluate_states, parse_args, restore_states, setup
 
     p = argparse.ArgumentParser(
         prog="python -m jaxrl.evaluate",
@@ -204,10 +204,7 @@ def main(argv=None) -> int:
         print(f"jaxrl.evaluate: error: {e}", file=sys.stderr)
         return 2
     states = s.trainer.init(jax.random.key(run.seed), s.hp, seeds_per_member=run.num_seeds)
-    fresh = states
-    states = checkpoint.restore(saved[-1], states)
-    if getattr(s.env, "is_batch_env", False):  # a saved emulator handle is dead
-        states = states.replace(env=fresh.env)
+    states = restore_states(saved[-1], states, s.env)
     result = evaluate_states(dataclasses.replace(run, eval_episodes=args.episodes), s.algo,
                              s.env, s.env_params, states, jax.random.key(run.seed + 7))
     returns = np.asarray(result.returns)

@@ -309,6 +309,18 @@ def setup(run: RunConfig, algo_cfg):
                                  updates_per_chunk=updates_per_chunk)
 
 
+def restore_states(path: str, fresh, env):
+    """The states saved at `path`, restored into the structure of `fresh` (a new init). A
+    batch-level env's saved state is dead (its emulators lived in the process that saved it),
+    so such a run plays on from `fresh`'s games."""
+    from jaxrl import checkpoint
+
+    states = checkpoint.restore(path, fresh)
+    if getattr(env, "is_batch_env", False):
+        states = states.replace(env=fresh.env)
+    return states
+
+
 def evaluate_states(run: RunConfig, algo, env, env_params, states, key):
     """The end-of-run evaluation, EpisodeResult [seeds, episodes]: greedy episodes of a JAX
     env; for a batch-level env, one episode in each of a fresh pool of `eval_episodes` envs,
@@ -371,10 +383,7 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
     ckpt_dir = os.path.join(out_dir, "checkpoints") if out_dir else None
     if resume and ckpt_dir and checkpoint.list_checkpoints(ckpt_dir):
         latest = checkpoint.list_checkpoints(ckpt_dir)[-1]
-        fresh = states
-        states = checkpoint.restore(latest, states)
-        if getattr(env, "is_batch_env", False):  # the saved emulator handle is dead: the
-            states = states.replace(env=fresh.env)  # restored run plays on from fresh games
+        states = restore_states(latest, states, env)
         start_chunk = checkpoint.chunk_of(latest) + 1
         if not quiet:
             print(f"resuming from {latest} (chunk {start_chunk} of {num_chunks})", flush=True)

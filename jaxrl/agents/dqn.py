@@ -75,10 +75,8 @@ def dqn_loss(q_net, params, target_params, batch, hp, double: bool, kind: str):
         target = losses.q_learning_target(batch["reward"], discount, q_t)
     err = losses.td_error(q_tm1, batch["action"], target)
     per_item = losses.huber(err) if kind == "huber" else 0.5 * err**2
-    if "mask" in batch:  # a batch env's reset steps are not transitions: they weigh nothing
-        loss = jnp.sum(per_item * batch["mask"]) / jnp.maximum(jnp.sum(batch["mask"]), 1.0)
-    else:
-        loss = jnp.mean(per_item)
+    # A batch env's reset steps (Atari) are stored with mask 0: they weigh nothing.
+    loss = losses.masked_mean(per_item, batch.get("mask"))
     return loss, {"loss": loss, "q_mean": jnp.mean(q_tm1)}
 
 
@@ -139,8 +137,8 @@ def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | No
         items = replay.transitions(traj, masked)
         state = state.replace(buffer=replay.add(state.buffer, items), env=env_carry, key=key)
 
-        # Only the learner's leaves go through the cond and the scan: a large buffer (Atari
-        # frames) in their operands is copied on some backends. The minibatches are drawn first.
+        # The minibatches are drawn first; only the learner's leaves go through the cond and
+        # the scan.
         def train(operands):
             params, opt_state, buffer = operands
             keys = jax.random.split(k_learn, config.gradient_steps)
