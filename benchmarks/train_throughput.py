@@ -28,6 +28,9 @@ sys.path.insert(0, HERE)
 
 from common import write_json  # noqa: E402
 
+# This process and rejax's each take a share of the GPU's memory: JAX's default (75% each,
+# preallocated) would leave the second one short.
+os.environ.setdefault("XLA_PYTHON_CLIENT_MEM_FRACTION", "0.45")
 import jax  # noqa: E402
 
 # (name, our algo, env, our config at rejax's settings, rejax algo). Our DQN at rejax's DQN
