@@ -4,6 +4,17 @@ from __future__ import annotations
 
 import json
 import os
+import sys
+
+
+def stub_seaborn() -> None:
+    """gymnax (0.0.9 and 1.x) imports seaborn, for its Pong's colours, on import; a stand-in
+    module spares bringing seaborn and pandas where they are missing. Nothing here renders."""
+    import importlib.util
+    import types
+
+    if "seaborn" not in sys.modules and importlib.util.find_spec("seaborn") is None:
+        sys.modules["seaborn"] = types.ModuleType("seaborn")
 
 
 def write_json(path: str | None, results: dict) -> None:

@@ -1,7 +1,8 @@
 """Raw env steps/s: our JAX envs at growing batch sizes against the peers, in one process.
 
-Random actions inside one jitted `lax.scan` (auto-reset included), compile time reported apart,
-warmed up twice and blocked on the result. Peers, where installed: gymnax (the same envs in
+Random actions inside one jitted `lax.scan` (auto-reset included), the same harness for ours and
+gymnax (`scan_runner`), compile time reported apart, warmed up twice, blocked on the result, and
+the two timed alternately (best of 5 each). Peers, where installed: gymnax (the same envs in
 JAX, same device) and gymnasium on the CPU (one env in a Python loop, and `gymnasium.vector`
 over all cores). A peer that is not installed is skipped with a note.
 
@@ -12,14 +13,13 @@ over all cores). A peer that is not installed is skipped with a note.
 from __future__ import annotations
 
 import argparse
-import functools
 import os
 import sys
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from common import plot_throughput, write_json  # noqa: E402
+from common import plot_throughput, stub_seaborn, write_json  # noqa: E402
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
@@ -29,23 +29,54 @@ import envs  # noqa: E402
 CLASSIC = ["CartPole-v1", "Acrobot-v1", "MountainCar-v0", "MountainCarContinuous-v0", "Pendulum-v1"]
 
 
-@functools.partial(jax.jit, static_argnums=(0, 2, 3))
-def _ours(env, params, num_envs, num_steps, key):
-    space = env.action_space(params)
-    obs, state = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(key, num_envs), params)
+def scan_runner(reset, step, sample, num_envs, num_steps):
+    """The one harness every JAX env is timed in, ours and the peers alike: `num_envs` envs from
+    `reset(key) -> state`, `num_steps` steps of `step(key, state, action) -> (state, reward)`
+    (auto-reset inside) on actions from `sample(key)`, in one jitted `lax.scan`. The env's params
+    are closed over by the callables: compile-time constants, as in our training loop. The
+    final state is returned with the reward sum: CartPole's and MountainCar's rewards are
+    constants, and with only their sum as output XLA drops the whole simulation as dead code."""
 
-    def body(carry, key):
-        state, acc = carry
-        k_a, k_s = jax.random.split(key)
-        actions = jax.vmap(space.sample)(jax.random.split(k_a, num_envs))
-        obs, state, reward, *_ = jax.vmap(env.step, in_axes=(0, 0, 0, None))(
-            jax.random.split(k_s, num_envs), state, actions, params)
-        return (state, acc + reward.sum()), None
+    @jax.jit
+    def run(key):
+        k_reset, k_run = jax.random.split(key)
+        state = jax.vmap(reset)(jax.random.split(k_reset, num_envs))
 
-    (state, acc), _ = jax.lax.scan(body, (state, jnp.float32(0)), jax.random.split(key, num_steps))
-    # Return the final state too: CartPole's and MountainCar's rewards are constants, and with
-    # only their sum as output XLA drops the whole simulation as dead code.
-    return acc, state
+        def body(carry, key):
+            state, acc = carry
+            k_a, k_s = jax.random.split(key)
+            actions = jax.vmap(sample)(jax.random.split(k_a, num_envs))
+            state, reward = jax.vmap(step)(jax.random.split(k_s, num_envs), state, actions)
+            return (state, acc + reward.sum()), None
+
+        (state, acc), _ = jax.lax.scan(body, (state, jnp.float32(0)),
+                                       jax.random.split(k_run, num_steps))
+        return acc, state
+
+    return run
+
+
+def _gymnax_like(env, params, space):
+    """(reset, step, sample) for an env with gymnax's signatures, ours included."""
+    return (lambda k: env.reset(k, params)[1],
+            lambda k, s, a: tuple(env.step(k, s, a, params)[1:3]),
+            space.sample)
+
+
+def ours_runner(env_id, num_envs, num_steps):
+    env, params = envs.make(env_id)
+    return scan_runner(*_gymnax_like(env, params, env.action_space(params)), num_envs, num_steps)
+
+
+def gymnax_runner(env_id, num_envs, num_steps):
+    """None where gymnax is not installed."""
+    stub_seaborn()
+    try:
+        import gymnax
+    except ImportError:
+        return None
+    env, params = gymnax.make(env_id)
+    return scan_runner(*_gymnax_like(env, params, env.action_space(params)), num_envs, num_steps)
 
 
 def time_jax(fn, *args, repeats=3):
@@ -61,38 +92,37 @@ def time_jax(fn, *args, repeats=3):
     return compile_s, best
 
 
+def time_interleaved(fns, key, repeats=5):
+    """(compile s, best run s) per function; after each one's compile and two warm-ups, the
+    timed runs alternate between the functions, so that a clock or load change mid-measurement
+    falls on all of them alike."""
+    compile_s, best = [], [float("inf")] * len(fns)
+    for fn in fns:
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(key))
+        compile_s.append(time.perf_counter() - t0)
+        jax.block_until_ready(fn(key))
+    for _ in range(repeats):
+        for i, fn in enumerate(fns):
+            t0 = time.perf_counter()
+            jax.block_until_ready(fn(key))
+            best[i] = min(best[i], time.perf_counter() - t0)
+    return list(zip(compile_s, best))
+
+
 def bench_ours(env_id, num_envs, num_steps):
-    env, params = envs.make(env_id)
-    compile_s, run_s = time_jax(_ours, env, params, num_envs, num_steps, jax.random.key(0))
+    compile_s, run_s = time_jax(ours_runner(env_id, num_envs, num_steps), jax.random.key(0))
     return {"compile_s": compile_s, "steps_per_s": num_envs * num_steps / run_s}
 
 
-def bench_gymnax(env_id, num_envs, num_steps):
-    try:
-        import gymnax
-    except ImportError:
-        return None
-    env, params = gymnax.make(env_id)
-
-    @functools.partial(jax.jit, static_argnums=(0, 1))
-    def run(num_envs, num_steps, key):
-        obs, state = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(key, num_envs), params)
-
-        def body(carry, key):
-            state, acc = carry
-            k_a, k_s = jax.random.split(key)
-            actions = jax.vmap(lambda k: env.action_space(params).sample(k))(
-                jax.random.split(k_a, num_envs))
-            out = jax.vmap(env.step, in_axes=(0, 0, 0, None))(
-                jax.random.split(k_s, num_envs), state, actions, params)
-            return (out[1], acc + out[2].sum()), None
-
-        (state, acc), _ = jax.lax.scan(body, (state, jnp.float32(0)),
-                                       jax.random.split(key, num_steps))
-        return acc, state  # the state too, as for ours: no dead-code elimination
-
-    compile_s, run_s = time_jax(run, num_envs, num_steps, jax.random.key(0))
-    return {"compile_s": compile_s, "steps_per_s": num_envs * num_steps / run_s}
+def bench_against_gymnax(env_id, num_envs, num_steps, repeats=5):
+    """(ours, gymnax or None), timed interleaved in the same harness."""
+    fns = [ours_runner(env_id, num_envs, num_steps)]
+    peer = gymnax_runner(env_id, num_envs, num_steps)
+    fns += [peer] if peer else []
+    timed = time_interleaved(fns, jax.random.key(0), repeats)
+    rows = [{"compile_s": c, "steps_per_s": num_envs * num_steps / r} for c, r in timed]
+    return rows[0], (rows[1] if peer else None)
 
 
 def bench_gymnasium(env_id, num_steps, vector_envs=0):
@@ -147,8 +177,7 @@ def main(argv=None):
         for log2 in range(args.min_log2, args.max_log2 + 1):
             n = 2**log2
             steps = max(10, min(args.steps, (2**26) // n))  # keep the work per call bounded
-            ours = bench_ours(env_id, n, steps)
-            peer = bench_gymnax(env_id, n, steps)
+            ours, peer = bench_against_gymnax(env_id, n, steps)
             row = {"env": env_id, "num_envs": n, "scan_steps": steps, "ours": ours,
                    "gymnax": peer, "gymnasium_single": gym1, "gymnasium_vector": gymv}
             ratio = ours["steps_per_s"] / peer["steps_per_s"] if peer else None

@@ -53,6 +53,13 @@ PRESETS: dict[tuple[str, str], dict[str, Any]] = {
     ("dqn", "MountainCar-v0"): {"total_steps": 120_000, "gradient_steps": 2, "buffer_size": 10_000,
                                 "target_update_period": 150, "hidden": (256, 256), "lr": 4e-3,
                                 "gamma": 0.98, "exploration_fraction": 0.2, "eps_end": 0.07},
+    # rl-zoo's DQN settings (lr, net, exploration, a 256-env-step target period) with 16 envs
+    # and 4 TD steps of batch 256 per update. H100, 8 seeds: greedy median 247, 111 s with
+    # compile (benchmarks/RESULTS.md).
+    ("dqn", "LunarLander-v3"): {"total_steps": 300_000, "num_envs": 16, "gradient_steps": 4,
+                                "batch_size": 256, "target_update_period": 16, "lr": 6.3e-4,
+                                "hidden": (256, 256), "exploration_fraction": 0.12,
+                                "eps_end": 0.1},
     ("ddpg", "Pendulum-v1"): {"total_steps": 20_000},
     ("td3", "Pendulum-v1"): {"total_steps": 20_000},
     # Temporally correlated, large exploration and a slower actor: a 2x2 sweep over noise

@@ -97,12 +97,7 @@ def test_landers_moving_average_to_the_solve_line_by_hand():
     assert landers.episodes_to_solve(history, 200.0) == [(180, 3000), None]
 
 
-def test_landers_quick():
-    import landers
-
-    (row,) = landers.main(["--quick"])["rows"]
-    assert row["env"] == "LunarLander-v3" and row["seeds"] == 2
-    assert len(row["successes_per_seed"]) == 2 and row["train_s_with_compile"] > 0
+# benchmarks/landers.py runs in tests/test_lander_learning.py (one short run per lander).
 
 
 def test_pendulum_optimum_quick():

@@ -15,6 +15,11 @@ import json
 import sys
 import time
 import warnings
+from os.path import abspath, dirname
+
+sys.path.insert(0, dirname(dirname(abspath(__file__))))  # benchmarks/, for common
+
+from common import stub_seaborn  # noqa: E402
 
 # rejax's published configs (github.com/keraJLi/rejax, configs/gymnax/cartpole.yaml and
 # pendulum.yaml), with in-training evaluation reduced to one at the end so that it does not
@@ -39,19 +44,9 @@ CONFIGS = {
 }
 
 
-def _stub_seaborn():
-    """gymnax 0.0.9 imports seaborn (for its Pong's colours) on import; a stand-in module
-    spares bringing seaborn and pandas where they are missing. Nothing here renders."""
-    import importlib.util
-    import types
-
-    if importlib.util.find_spec("seaborn") is None:
-        sys.modules["seaborn"] = types.ModuleType("seaborn")
-
-
 def run(algo: str, env_id: str, seeds: int, total_steps: int | None = None) -> dict:
     warnings.filterwarnings("ignore")
-    _stub_seaborn()
+    stub_seaborn()
     import jax
     import numpy as np
     import rejax

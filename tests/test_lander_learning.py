@@ -1,0 +1,39 @@
+"""One short training run per lander improves on a random policy by a stated margin (CPU budget),
+through `benchmarks/landers.py`, so that the script the GPU runs is exercised here too.
+
+DQN at its default config (spelled out, so that a lander preset tuned for longer runs does not
+change it), 8 envs, one seed, 30k env steps, the full solver (about 80 s here, compile included). The random policies' mean returns were measured with
+`jaxrl.evaluate.run_episodes` over 64 episodes of uniform random actions (standard error about
+14): LunarLander-v3 -176 (the suite checks our random-policy statistics against Box2D's in
+test_lander.py), MarsLander-v0 -234. Measured after training (16 greedy episodes):
+LunarLander-v3 +92, MarsLander-v0 +27, so both pass the margin of 150 by more than 100.
+"""
+
+import os
+import sys
+
+import pytest
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                                "benchmarks"))
+
+import landers  # noqa: E402
+
+RANDOM_POLICY_RETURN = {"LunarLander-v3": -176.0, "MarsLander-v0": -234.0}
+MARGIN = 150.0
+SHORT_RUN = ("--num-envs 8 --gradient-steps 1 --batch-size 128 --target-update-period 100 "
+             "--lr 1e-3 --hidden 64,64 --exploration-fraction 0.2 --eps-end 0.05")
+
+
+@pytest.mark.parametrize("env_id", sorted(RANDOM_POLICY_RETURN))
+def test_dqn_beats_a_random_policy_on_each_lander(env_id, tmp_path):
+    results = landers.main(["--runs", f"dqn:{env_id}", "--seeds", "1", "--total-steps", "30000",
+                            "--eval-episodes", "16", "--extra", SHORT_RUN,
+                            "--out", str(tmp_path), "--json", str(tmp_path / "landers.json")])
+    (row,) = results["rows"]
+    print(env_id, row)
+    assert row["env"] == env_id and row["seeds"] == 1 and row["env_steps_per_seed"] >= 30_000
+    assert len(row["successes_per_seed"]) == 1 and row["train_s_with_compile"] > 0
+    assert (tmp_path / f"{env_id}_dqn" / "metrics.csv").exists()
+    assert (tmp_path / "landers.json").exists()
+    assert row["eval_return_mean"] >= RANDOM_POLICY_RETURN[env_id] + MARGIN, row
