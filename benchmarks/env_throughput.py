@@ -79,35 +79,27 @@ def gymnax_runner(env_id, num_envs, num_steps):
     return scan_runner(*_gymnax_like(env, params, env.action_space(params)), num_envs, num_steps)
 
 
-def time_jax(fn, *args, repeats=3):
-    t0 = time.perf_counter()
-    jax.block_until_ready(fn(*args))  # compile + first run
-    compile_s = time.perf_counter() - t0
-    jax.block_until_ready(fn(*args))  # second warm-up (weak-type recompiles)
-    best = float("inf")
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        best = min(best, time.perf_counter() - t0)
-    return compile_s, best
-
-
-def time_interleaved(fns, key, repeats=5):
-    """(compile s, best run s) per function; after each one's compile and two warm-ups, the
-    timed runs alternate between the functions, so that a clock or load change mid-measurement
-    falls on all of them alike."""
+def time_interleaved(fns, *args, repeats=5):
+    """(compile s, best run s) per function, each called on `args`; after each one's compile
+    and a second warm-up (weak-type recompiles), the timed runs alternate between the
+    functions, so that a clock or load change mid-measurement falls on all of them alike."""
     compile_s, best = [], [float("inf")] * len(fns)
     for fn in fns:
         t0 = time.perf_counter()
-        jax.block_until_ready(fn(key))
+        jax.block_until_ready(fn(*args))
         compile_s.append(time.perf_counter() - t0)
-        jax.block_until_ready(fn(key))
+        jax.block_until_ready(fn(*args))
     for _ in range(repeats):
         for i, fn in enumerate(fns):
             t0 = time.perf_counter()
-            jax.block_until_ready(fn(key))
+            jax.block_until_ready(fn(*args))
             best[i] = min(best[i], time.perf_counter() - t0)
     return list(zip(compile_s, best))
+
+
+def time_jax(fn, *args, repeats=3):
+    """(compile s, best run s) of one function."""
+    return time_interleaved([fn], *args, repeats=repeats)[0]
 
 
 def bench_ours(env_id, num_envs, num_steps):
@@ -120,7 +112,7 @@ def bench_against_gymnax(env_id, num_envs, num_steps, repeats=5):
     fns = [ours_runner(env_id, num_envs, num_steps)]
     peer = gymnax_runner(env_id, num_envs, num_steps)
     fns += [peer] if peer else []
-    timed = time_interleaved(fns, jax.random.key(0), repeats)
+    timed = time_interleaved(fns, jax.random.key(0), repeats=repeats)
     rows = [{"compile_s": c, "steps_per_s": num_envs * num_steps / r} for c, r in timed]
     return rows[0], (rows[1] if peer else None)
 
