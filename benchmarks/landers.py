@@ -6,8 +6,10 @@ at least the last 100 episodes first reached the solve line (200 for LunarLander
 threshold; 100 for the Mars lander: a landing pays +150, so 100 needs most episodes to land),
 measured at chunk granularity (the loop reports each chunk's finished episodes and their mean
 return); successes out of the evaluation episodes (50) per seed (LunarLander: return >= 200; Mars: landed, the spec's
-rule); mean greedy return; wall-clock with and without compile. Each run's folder (metrics.csv,
-learning_curve.png) is written under --out.
+rule); the greedy return (each seed's mean, median over seeds); wall-clock with and without
+compile. Each run's folder (metrics.csv, learning_curve.png, with --gif a landing.gif of the best
+seed) is written under --out. A `--sweep` in --extra vmaps the grid into the same batch and gives
+one row per member.
 
     python benchmarks/landers.py --seeds 8 --out $OUT/landers --json $OUT/landers.json
     python benchmarks/landers.py --quick        # a CPU smoke run
@@ -64,35 +66,68 @@ def episodes_to_solve(history, line: float, window: int = 100):
     return out
 
 
-def run_one(algo, env_id, seeds, out, total_steps=None, extra=(), eval_episodes=EVAL_EPISODES):
-    from jaxrl.train import parse_args, train
+def member_rows(summary, algo, env_id, seeds, eval_episodes):
+    """One result row per sweep member of a training summary (runs are member-major: run r is
+    member r // seeds); one row when the run had no sweep."""
+    solved = episodes_to_solve(summary["history"], solve_line(env_id))
+    returns = summary["eval_return_per_seed"]
+    success = summary["eval_success_rate_per_seed"] or [float("nan")] * len(returns)
+    rows = []
+    for i, member in enumerate(summary.get("sweep") or [{}]):
+        part = slice(i * seeds, (i + 1) * seeds)
+        found = [s for s in solved[part] if s]
+        ok = success[part]
+        rows.append({
+            "algo": algo, "env": env_id, "seeds": seeds,
+            "sweep": {k: v for k, v in member.items() if not k.startswith("eval_")},
+            "env_steps_per_seed": summary["env_steps_per_seed"],
+            "stopped_by_time_limit": summary["stopped_by_time_limit"],
+            "solve_line": solve_line(env_id), "seeds_solved": len(found),
+            "episodes_to_solve_median": float(np.median([s[0] for s in found])) if found else None,
+            "steps_to_solve_median": float(np.median([s[1] for s in found])) if found else None,
+            "eval_episodes": eval_episodes,
+            "successes_per_seed": [round(x * eval_episodes) for x in ok],
+            "successes_median": float(np.median(ok) * eval_episodes),
+            "eval_return_median": float(np.median(returns[part])),
+            "eval_return_mean": float(np.mean(returns[part])),
+            "eval_return_per_seed": returns[part],
+            "train_s_with_compile": summary["train_seconds"],
+            "train_s_without_compile": summary["train_seconds"] - summary["compile_seconds"],
+        })
+    return rows
+
+
+def run_one(algo, env_id, seeds, out, total_steps=None, extra=(), eval_episodes=EVAL_EPISODES,
+            gif=False):
+    """Train one (algo, lander) pair; one row per sweep member (one row without --sweep)."""
+    from jaxrl.config import validate
+    from jaxrl.evaluate import save_episode_gif
+    from jaxrl.train import parse_args, setup, train
 
     argv = ["--algo", algo, "--env", env_id, "--num-seeds", str(seeds),
             "--eval-episodes", str(eval_episodes), *extra]
     if total_steps:
         argv += ["--total-steps", str(total_steps)]
     run, cfg, _ = parse_args(argv)
+    validate(run, cfg)  # as the CLI does: a sweep over a field the algorithm lacks is an error
     out_dir = os.path.join(out, f"{env_id}_{algo}") if out else None
     if out_dir:
         os.makedirs(out_dir, exist_ok=True)
     summary = train(run, cfg, quiet=True, out_dir=out_dir)
-    solved = episodes_to_solve(summary["history"], solve_line(env_id))
-    success = summary["eval_success_rate_per_seed"] or [float("nan")] * seeds
-    found = [s for s in solved if s]
-    return {
-        "algo": algo, "env": env_id, "seeds": seeds, "env_steps_per_seed":
-            summary["env_steps_per_seed"], "solve_line": solve_line(env_id),
-        "seeds_solved": len(found),
-        "episodes_to_solve_median": float(np.median([s[0] for s in found])) if found else None,
-        "steps_to_solve_median": float(np.median([s[1] for s in found])) if found else None,
-        "eval_episodes": eval_episodes,
-        "successes_per_seed": [round(x * eval_episodes) for x in success],
-        "successes_median": float(np.median(success) * eval_episodes),
-        "eval_return_mean": summary["eval_return_mean"],
-        "eval_return_per_seed": summary["eval_return_per_seed"],
-        "train_s_with_compile": summary["train_seconds"],
-        "train_s_without_compile": summary["train_seconds"] - summary["compile_seconds"],
-    }
+    rows = member_rows(summary, algo, env_id, seeds, eval_episodes)
+    if gif and out_dir:
+        from envs.render import can_render
+
+        if can_render(env_id):
+            best = int(np.argmax(summary["eval_return_per_seed"]))
+            s = setup(run, cfg)
+            path, ret, length = save_episode_gif(
+                env_id, s.env, s.env_params, s.algo, summary["states"], best,
+                os.path.join(out_dir, "landing.gif"), jax.random.key(run.seed + 11))
+            for r in rows:
+                r["gif"] = {"path": path, "run_index": best, "return": float(ret),
+                            "length": int(length)}
+    return rows
 
 
 def _f(x, fmt):
@@ -109,6 +144,8 @@ def main(argv=None):
     p.add_argument("--out", default=None)
     p.add_argument("--json", default=None)
     p.add_argument("--eval-episodes", type=int, default=EVAL_EPISODES)
+    p.add_argument("--gif", action="store_true",
+                   help="with --out: a GIF of one greedy episode of each run's best seed")
     p.add_argument("--quick", action="store_true",
                    help="one run, 2 seeds, 2048 steps, 4 eval episodes, fast solver, 200-step episodes")
     args = p.parse_args(argv)
@@ -132,13 +169,15 @@ def main(argv=None):
           f"{'return':>8}{'train s':>9}{'no compile':>11}")
     rows = []
     for algo, env_id in runs:
-        r = run_one(algo, env_id, args.seeds, args.out, args.total_steps, extra, args.eval_episodes)
-        rows.append(r)
-        print(f"{env_id + ' ' + algo:<30}{r['seeds_solved']:>4}/{args.seeds:<2}"
-              f"{_f(r['episodes_to_solve_median'], '.0f'):>10}"
-              f"{_f(r['steps_to_solve_median'], '.3g'):>11}{r['successes_median']:>13.1f}"
-              f"{r['eval_return_mean']:>8.1f}{r['train_s_with_compile']:>9.1f}"
-              f"{r['train_s_without_compile']:>11.1f}", flush=True)
+        for r in run_one(algo, env_id, args.seeds, args.out, args.total_steps, extra,
+                         args.eval_episodes, gif=args.gif):
+            rows.append(r)
+            name = f"{env_id} {algo}" + "".join(f" {k}={v:g}" for k, v in r["sweep"].items())
+            print(f"{name:<30}{r['seeds_solved']:>4}/{args.seeds:<2}"
+                  f"{_f(r['episodes_to_solve_median'], '.0f'):>10}"
+                  f"{_f(r['steps_to_solve_median'], '.3g'):>11}{r['successes_median']:>13.1f}"
+                  f"{r['eval_return_median']:>8.1f}{r['train_s_with_compile']:>9.1f}"
+                  f"{r['train_s_without_compile']:>11.1f}", flush=True)
         write_json(args.json, {"device": device, "rows": rows})
     results = {"device": device, "date": time.strftime("%Y-%m-%d"), "args": vars(args),
                "rows": rows}

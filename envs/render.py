@@ -12,7 +12,7 @@ import tempfile
 
 import numpy as np
 
-LANDERS = ("LunarLander-v3", "LunarLanderContinuous-v3")
+LANDERS = ("LunarLander-v3", "LunarLanderContinuous-v3", "MarsLander-v0", "MarsLanderContinuous-v0")
 
 # Our state -> gymnasium's `unwrapped.state`.
 CLASSIC_STATE = {

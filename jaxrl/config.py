@@ -60,6 +60,27 @@ PRESETS: dict[tuple[str, str], dict[str, Any]] = {
                                 "batch_size": 256, "target_update_period": 16, "lr": 6.3e-4,
                                 "hidden": (256, 256), "exploration_fraction": 0.12,
                                 "eps_end": 0.1},
+    # The other landers' agents, set for a GPU run of 5 minutes (LunarLander) or 10 (Mars) at 8
+    # seeds, where one env step of the full solver costs a few milliseconds whatever the batch:
+    # on-policy agents take many envs per seed, so that each sequential step carries a large
+    # batch. Starting points, not tuned values: benchmarks/RESULTS.md records what they reached.
+    # A2C: GAE(0.95) over 16-step rollouts of 64 envs, standardised advantages.
+    ("a2c", "LunarLander-v3"): {"total_steps": 5_000_000, "num_envs": 64, "rollout_len": 16,
+                                "gae_lambda": 0.95, "normalize_advantages": True, "lr": 1e-3,
+                                "ent_coef": 0.01},
+    # A3C: 16 actor-learners of 4 envs, each pushing a 16-step GAE gradient into shared Adam.
+    ("a3c", "LunarLander-v3"): {"total_steps": 5_000_000, "num_actors": 16, "envs_per_actor": 4,
+                                "t_max": 16, "gae_lambda": 0.95, "normalize_advantages": True,
+                                "optimizer": "adam", "lr": 5e-4},
+    # REINFORCE: 500-step windows of 64 envs (a landing takes 200-400 steps), a value baseline.
+    ("reinforce", "LunarLander-v3"): {"total_steps": 5_000_000, "num_envs": 64,
+                                      "rollout_len": 500, "lr": 3e-3, "ent_coef": 0.0},
+    # rl-zoo's DDPG settings (noise 0.1, 400x300 nets, 10k warm-up, 300k steps) with 16 envs and
+    # 8 steps of batch 256 per update (0.5 gradient steps per env step).
+    ("ddpg", "LunarLanderContinuous-v3"): {"total_steps": 300_000, "num_envs": 16,
+                                           "gradient_steps": 8, "batch_size": 256,
+                                           "buffer_size": 300_000, "learning_starts": 10_000,
+                                           "hidden": (400, 300), "exploration_noise": 0.1},
     ("ddpg", "Pendulum-v1"): {"total_steps": 20_000},
     ("td3", "Pendulum-v1"): {"total_steps": 20_000},
     # Temporally correlated, large exploration and a slower actor: a 2x2 sweep over noise
@@ -69,6 +90,16 @@ PRESETS: dict[tuple[str, str], dict[str, Any]] = {
     ("ppo", "Pendulum-v1"): {"total_steps": 200_000, "num_envs": 16, "rollout_len": 256,
                              "num_epochs": 10, "num_minibatches": 32, "gamma": 0.95, "lr": 1e-3},
 }
+# The Mars lander: each LunarLander preset with the 10-minute budget. DQN explores down to 2%
+# (a landing needs 0.5 s at rest, Box2D's sleep rule, which one random engine firing breaks).
+for _algo, _lunar, _mars, _steps in (
+        ("dqn", "LunarLander-v3", "MarsLander-v0", 1_000_000),
+        ("a2c", "LunarLander-v3", "MarsLander-v0", 10_000_000),
+        ("a3c", "LunarLander-v3", "MarsLander-v0", 10_000_000),
+        ("reinforce", "LunarLander-v3", "MarsLander-v0", 10_000_000),
+        ("ddpg", "LunarLanderContinuous-v3", "MarsLanderContinuous-v0", 1_000_000)):
+    PRESETS[(_algo, _mars)] = {**PRESETS[(_algo, _lunar)], "total_steps": _steps}
+PRESETS[("dqn", "MarsLander-v0")].update(eps_end=0.02, exploration_fraction=0.1)
 # The Ant: Brax PPO's published settings (4096 envs; 2048 x 32 sequences of 5 steps per batch =
 # 4096 envs x 80 steps; 4 epochs of 32 minibatches; discount 0.97; lr 3e-4; entropy 1e-2; reward
 # scaling 10; normalised observations; clip 0.3), with one 80-step rollout per env.

@@ -160,6 +160,22 @@ def record_episode(env, env_params, act, policy_params, key, renderer, max_frame
     return np.stack(frames), total, t
 
 
+def save_episode_gif(env_id: str, env, env_params, algo, states, index: int, path: str, key,
+                     max_frames: int = 600, fps: int = 30):
+    """Render one greedy episode of run `index` of the batched agent `states` to a GIF at `path`.
+    Returns (path, return, length)."""
+    from envs.render import Renderer, save_gif
+
+    params = jax.tree.map(lambda x: x[index], jax.vmap(algo.policy_params)(states))
+    renderer = Renderer(env_id, env_params)
+    try:
+        frames, ret, length = record_episode(env, env_params, algo.act, params, key, renderer,
+                                             max_frames)
+    finally:
+        renderer.close()
+    return save_gif(frames, path, fps), ret, length
+
+
 def main(argv=None) -> int:
     import argparse
     import dataclasses
@@ -169,7 +185,7 @@ def main(argv=None) -> int:
 
     import numpy as np
 
-    from envs.render import Renderer, can_render, save_gif
+    from envs.render import can_render
     from jaxrl import checkpoint
     from jaxrl.config import ConfigError
     from jaxrl.train import evaluate_states, parse_args, restore_states, setup
@@ -218,13 +234,10 @@ def main(argv=None) -> int:
           f"{returns.mean():.2f} (per seed {report['return_per_seed']})"
           + ("" if ok is None else f", success rate {float(np.asarray(ok).mean()):.3f}"))
     if not args.no_gif and can_render(run.env):
-        params = jax.tree.map(lambda x: x[args.seed_index], jax.vmap(s.algo.policy_params)(states))
-        renderer = Renderer(run.env, s.env_params)
-        frames, ret, length = record_episode(s.env, s.env_params, s.algo.act, params,
-                                             jax.random.key(run.seed + 11), renderer,
-                                             args.max_frames)
-        renderer.close()
-        path = save_gif(frames, args.gif or os.path.join(args.run_dir, "episode.gif"), args.fps)
+        path, ret, length = save_episode_gif(
+            run.env, s.env, s.env_params, s.algo, states, args.seed_index,
+            args.gif or os.path.join(args.run_dir, "episode.gif"), jax.random.key(run.seed + 11),
+            args.max_frames, args.fps)
         report["gif"] = path
         print(f"wrote {path}: seed {args.seed_index}, {length} steps, return {ret:.2f}")
     tmp = os.path.join(args.run_dir, "eval.json.tmp")

@@ -97,6 +97,30 @@ def test_landers_moving_average_to_the_solve_line_by_hand():
     assert landers.episodes_to_solve(history, 200.0) == [(180, 3000), None]
 
 
+def test_landers_splits_a_sweep_into_one_row_per_member():
+    import landers
+    import numpy as np
+
+    from jaxrl.loop import ChunkInfo
+
+    # 2 members x 2 seeds, member-major: runs 0, 1 are lr=1e-3; runs 2, 3 are lr=3e-4. Only run
+    # 3 reaches the line (its 120 episodes average 250).
+    e = np.full(4, 120.0)
+    history = [ChunkInfo(0, 1, 5000, 0.0, {"episodes": e,
+                                          "return_sum": e * np.array([0, 0, 0, 250.0])})]
+    summary = {"history": history, "eval_return_per_seed": [10.0, 30.0, 100.0, 260.0],
+               "eval_success_rate_per_seed": [0.0, 0.1, 0.5, 1.0],
+               "sweep": [{"lr": 1e-3, "eval_return_mean": 20.0}, {"lr": 3e-4}],
+               "env_steps_per_seed": 5000, "stopped_by_time_limit": True,
+               "train_seconds": 12.0, "compile_seconds": 2.0}
+    a, b = landers.member_rows(summary, "a2c", "LunarLander-v3", 2, 10)
+    assert a["sweep"] == {"lr": 1e-3} and b["sweep"] == {"lr": 3e-4}
+    assert a["eval_return_per_seed"] == [10.0, 30.0] and b["eval_return_median"] == 180.0
+    assert a["successes_per_seed"] == [0, 1] and b["successes_median"] == 7.5
+    assert (a["seeds_solved"], b["seeds_solved"]) == (0, 1) and b["steps_to_solve_median"] == 5000
+    assert a["train_s_without_compile"] == 10.0 and a["stopped_by_time_limit"]
+
+
 # benchmarks/landers.py runs in tests/test_lander_learning.py (one short run per lander).
 
 

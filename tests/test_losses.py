@@ -128,3 +128,34 @@ def test_gaussian_by_hand():
     assert float(d.entropy()) == pytest.approx(h, rel=1e-6)
     s = jax.vmap(d.sample)(jax.random.split(jax.random.key(0), 20000))
     np.testing.assert_allclose(s.std(0), [1.0, 2.0], rtol=0.03)
+
+
+@pytest.mark.parametrize("double", [False, True], ids=["dqn", "double"])
+def test_dqn_loss_in_one_stacked_forward_pass_equals_separate_passes(double):
+    from jaxrl.agents.dqn import dqn_loss
+    from jaxrl.networks import QNet
+
+    net = QNet(3, (8, 8))
+    k = jax.random.split(jax.random.key(0), 6)
+    params, target = net.init(k[0], jnp.zeros(4)), net.init(k[1], jnp.zeros(4))
+    batch = {"obs": jax.random.normal(k[2], (5, 4)), "next_obs": jax.random.normal(k[3], (5, 4)),
+             "action": jax.random.randint(k[4], (5,), 0, 3),
+             "reward": jax.random.normal(k[5], (5,)),
+             "terminated": jnp.array([0.0, 1.0, 0.0, 0.0, 1.0])}
+    hp = {"gamma": 0.9}
+
+    def by_hand(p):  # the textbook loss, each net applied on its own
+        q, q_next = net.apply(p, batch["obs"]), net.apply(target, batch["next_obs"])
+        a_next = (jnp.argmax(net.apply(p, batch["next_obs"]), -1) if double
+                  else jnp.argmax(q_next, -1))
+        y = batch["reward"] + 0.9 * (1 - batch["terminated"]) * q_next[jnp.arange(5), a_next]
+        err = jax.lax.stop_gradient(y) - q[jnp.arange(5), batch["action"]]
+        return jnp.mean(0.5 * err**2)
+
+    want, want_grad = jax.value_and_grad(by_hand)(params)
+    for stacked in (False, True):
+        f = lambda p: dqn_loss(net, p, target, batch, hp, double, "mse", stacked)[0]  # noqa: E731
+        got, grad = jax.value_and_grad(f)(params)
+        np.testing.assert_allclose(got, want, rtol=1e-6)
+        jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-7),
+                     grad, want_grad)

@@ -182,3 +182,9 @@ def test_render_shows_one_flag_on_rough_ground():
     # The ground line is not flat: the white boundary's row varies across columns.
     ground_row = (frame[..., 0] == 255).argmax(0)
     assert np.ptp(ground_row) > 40
+    # The GIF path (envs.render.Renderer, used by jaxrl.evaluate and benchmarks/landers.py) draws
+    # the Mars landers with the same function.
+    from envs.render import Renderer, can_render
+
+    assert can_render("MarsLander-v0") and can_render("MarsLanderContinuous-v0")
+    assert (Renderer("MarsLander-v0", PARAMS)(state) == frame).all()

@@ -63,14 +63,30 @@ def epsilon(hp, env_steps, decay_steps):
     return hp["eps_start"] + frac * (hp["eps_end"] - hp["eps_start"])
 
 
-def dqn_loss(q_net, params, target_params, batch, hp, double: bool, kind: str):
-    q_tm1 = q_net.apply(params, batch["obs"])
-    q_t = q_net.apply(target_params, batch["next_obs"])
+def q_values(q_net, params, target_params, obs, next_obs, double: bool, stacked: bool):
+    """(Q(obs), Q_target(next_obs), Q(next_obs) or None): every Q-value the TD loss needs.
+
+    stacked: one forward pass over the parameter sets stacked on a new axis (vmap), so each
+    layer is one batched matmul instead of two or three: fewer, larger kernels per TD step,
+    which is what bounds a small learner on a GPU. Only Q(obs) carries a gradient.
+    """
+    frozen = jax.lax.stop_gradient
+    nets = [params, frozen(target_params)] + ([frozen(params)] if double else [])
+    inputs = [obs, next_obs] + ([next_obs] if double else [])
+    if not stacked:
+        q = [q_net.apply(p, x) for p, x in zip(nets, inputs)]
+    else:
+        q = jax.vmap(q_net.apply)(jax.tree.map(lambda *p: jnp.stack(p), *nets), jnp.stack(inputs))
+    return q[0], q[1], q[2] if double else None
+
+
+def dqn_loss(q_net, params, target_params, batch, hp, double: bool, kind: str,
+             stacked: bool = False):
+    q_tm1, q_t, q_t_online = q_values(q_net, params, target_params, batch["obs"],
+                                      batch["next_obs"], double, stacked)
     discount = hp["gamma"] * (1.0 - batch["terminated"])
     if double:
-        target = losses.double_q_learning_target(
-            batch["reward"], discount, q_t, q_net.apply(params, batch["next_obs"])
-        )
+        target = losses.double_q_learning_target(batch["reward"], discount, q_t, q_t_online)
     else:
         target = losses.q_learning_target(batch["reward"], discount, q_t)
     err = losses.td_error(q_tm1, batch["action"], target)
@@ -122,7 +138,7 @@ def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | No
     def learn(carry, batch):
         params, opt_state, target_params, hp = carry
         grads, metrics = jax.grad(dqn_loss, argnums=1, has_aux=True)(
-            q_net, params, target_params, batch, hp, config.double, config.loss
+            q_net, params, target_params, batch, hp, config.double, config.loss, stacked=not image
         )
         params, opt_state = apply_gradients(tx(hp), grads, opt_state, params, hp["lr"])
         return (params, opt_state, target_params, hp), metrics
