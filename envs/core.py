@@ -148,6 +148,12 @@ class Env:
         """
         raise NotImplementedError
 
+    def step_uses_key(self, params: EnvParams) -> bool:
+        """Whether `step_env` draws random numbers (a static answer). Where it does not, `step`
+        hands its key to the reset whole instead of splitting it: one hash fewer per env step,
+        which is a good part of a light env's cost."""
+        return True
+
     def observation_space(self, params: EnvParams) -> Space:
         raise NotImplementedError
 
@@ -170,7 +176,10 @@ class Env:
         """
         params = self.default_params if params is None else params
         action = jnp.asarray(action)  # a Python number works too
-        key_step, key_reset = jax.random.split(key)
+        if self.step_uses_key(params):
+            key_step, key_reset = jax.random.split(key)
+        else:
+            key_step = key_reset = key
         obs_st, state_st, reward, terminated, info = self.step_env(key_step, state, action, params)
         truncated = state_st.time >= params.max_steps_in_episode
         done = jnp.logical_or(terminated, truncated)

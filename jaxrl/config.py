@@ -37,7 +37,11 @@ DEFAULT_ENV = "CartPole-v1"
 # Tuned settings per (algo, env): total env steps per seed and config overrides.
 # Flags and config files override these.
 PRESETS: dict[tuple[str, str], dict[str, Any]] = {
-    ("ppo", "CartPole-v1"): {"total_steps": 200_000},
+    # 24 envs x 128 steps per update, 4 epochs of 4 minibatches: three times the samples of the
+    # default per gradient step, so that the learner costs less per env step. CPU, 64 seeds, 8
+    # greedy episodes each: every seed at 500 (as were 16 envs / 400k; 32 envs / 1M left one
+    # seed at 239).
+    ("ppo", "CartPole-v1"): {"total_steps": 600_000, "num_envs": 24},
     # Standardised advantages: 8 of 8 seeds at 500 (without: 2 of 4 at jax 0.9.2 / flax 0.12.6).
     ("a2c", "CartPole-v1"): {"total_steps": 500_000, "lr": 1e-3, "normalize_advantages": True},
     ("reinforce", "CartPole-v1"): {"total_steps": 500_000, "lr": 5e-3},

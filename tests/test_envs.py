@@ -116,6 +116,24 @@ def test_a_million_random_steps_stay_finite_and_inside_the_space(env_id):
     assert int(episodes) > 0
 
 
+@pytest.mark.parametrize("env_id", ALL)
+def test_an_env_that_says_its_step_draws_no_random_numbers_ignores_the_key(env_id):
+    # Env.step hands such an env's key whole to the reset: the claim must be true.
+    env, params = envs.make(env_id, **LONG_RUN_PARAMS.get(env_id, {}))
+    if env.step_uses_key(params):
+        pytest.skip(f"{env_id}'s step is random")
+    _, state = env.reset(jax.random.key(0), params)
+    action = env.action_space(params).sample(jax.random.key(1))
+    outs = [jax.jit(env.step_env)(jax.random.key(k), state, action, params) for k in (2, 3)]
+    jax.tree.map(np.testing.assert_array_equal, outs[0], outs[1])
+
+
+def test_acrobot_with_torque_noise_splits_its_key():
+    env, params = envs.make("Acrobot-v1")
+    assert not env.step_uses_key(params)
+    assert env.step_uses_key(params.replace(torque_noise_max=0.1))
+
+
 def test_auto_reset_returns_the_next_episode_and_keeps_the_final_obs():
     env, params = envs.make("CartPole-v1", max_steps_in_episode=3)
     obs, state = env.reset(jax.random.key(0), params)

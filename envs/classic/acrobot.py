@@ -92,6 +92,9 @@ class Acrobot(Env):
         )
         return self.get_obs(state), state
 
+    def step_uses_key(self, params):
+        return params.torque_noise_max > 0
+
     def step_env(self, key, state, action, params):
         torque = (action - 1).astype(jnp.float32)  # AVAIL_TORQUE = [-1, 0, +1]
         if params.torque_noise_max > 0:

@@ -47,6 +47,9 @@ class CartPole(Env):
         state = CartPoleState(time=jnp.int32(0), x=x, x_dot=x_dot, theta=theta, theta_dot=theta_dot)
         return self.get_obs(state), state
 
+    def step_uses_key(self, params):
+        return False
+
     def step_env(self, key, state, action, params):
         total_mass = params.masscart + params.masspole
         polemass_length = params.masspole * params.length

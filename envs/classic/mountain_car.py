@@ -72,6 +72,9 @@ class MountainCar(Env):
         state = _reset(key)
         return _obs(state), state
 
+    def step_uses_key(self, params):
+        return False
+
     def step_env(self, key, state, action, params):
         velocity = (
             state.velocity
@@ -102,6 +105,9 @@ class MountainCarContinuous(Env):
     def reset_env(self, key, params):
         state = _reset(key)
         return _obs(state), state
+
+    def step_uses_key(self, params):
+        return False
 
     def step_env(self, key, state, action, params):
         action = jnp.reshape(action, (-1,))[0]

@@ -45,6 +45,9 @@ class Pendulum(Env):
         state = PendulumState(time=jnp.int32(0), theta=theta, theta_dot=theta_dot)
         return self.get_obs(state), state
 
+    def step_uses_key(self, params):
+        return False
+
     def step_env(self, key, state, action, params):
         u = jnp.clip(jnp.reshape(action, (-1,))[0], -params.max_torque, params.max_torque)
         th, thdot = state.theta, state.theta_dot
