@@ -87,7 +87,7 @@ BAD = [
     ["--hidden", "64,0"],
     ["--hidden", "a,b"],
     ["--activation", "sigmoidish"],
-    ["--num-minibatches", "3"],  # 8 envs x 128 steps is not divisible by 3
+    ["--num-minibatches", "5"],  # 24 envs x 128 steps (the preset) is not divisible by 5
     ["--env-param", "nonsense=1"],
     ["--env-param", "novalue"],
     ["--config", "/nonexistent/config.json"],
