@@ -44,6 +44,8 @@ class DQNConfig:
     eps_end: float = field(0.05, "final epsilon")
     exploration_fraction: float = field(0.2, "fraction of the run over which epsilon decays")
     max_grad_norm: float = field(10.0, "global gradient-norm clip")
+    stacked_forward: bool = field(False, "MLP nets: all Q-values of a TD step in one vmapped "
+                                         "forward pass (fewer kernels; not yet timed on a GPU)")
 
 
 @struct.dataclass
@@ -138,7 +140,8 @@ def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | No
     def learn(carry, batch):
         params, opt_state, target_params, hp = carry
         grads, metrics = jax.grad(dqn_loss, argnums=1, has_aux=True)(
-            q_net, params, target_params, batch, hp, config.double, config.loss, stacked=not image
+            q_net, params, target_params, batch, hp, config.double, config.loss,
+            stacked=config.stacked_forward and not image
         )
         params, opt_state = apply_gradients(tx(hp), grads, opt_state, params, hp["lr"])
         return (params, opt_state, target_params, hp), metrics
