@@ -37,14 +37,17 @@ import jax  # noqa: E402
 # config: 10 envs, 50k buffer, 5k warm-up, batch 100, 5 gradient steps per 10 env steps, Polyak
 # 0.98 (our tau 0.02), dueling double DQN with swish (silu). DDPG against rejax's TD3 config:
 # 1 env, 10k buffer, batch 100, tau 0.05, noise 0.3, swish, 10k steps.
+REJAX_DQN = dict(
+    num_envs=10, buffer_size=50_000, learning_starts=5_000, batch_size=100, gradient_steps=5,
+    tau=0.02, lr=1e-3, dueling=True, double=True, activation="silu", eps_end=0.05,
+    exploration_fraction=0.5, max_grad_norm=10.0, hidden=(64, 64), total_steps=100_000)
 CASES = [
     ("ppo", "ppo", "CartPole-v1", None, "ppo"),
     ("a2c", "a2c", "CartPole-v1", None, "ppo"),
-    ("dqn at rejax's config", "dqn", "CartPole-v1", dict(
-        num_envs=10, buffer_size=50_000, learning_starts=5_000, batch_size=100, gradient_steps=5,
-        tau=0.02, lr=1e-3, dueling=True, double=True, activation="silu", eps_end=0.05,
-        exploration_fraction=0.5, max_grad_norm=10.0, hidden=(64, 64), total_steps=100_000),
-     "dqn"),
+    ("dqn at rejax's config", "dqn", "CartPole-v1", REJAX_DQN, "dqn"),
+    # The same with every Q-value of a TD step in one vmapped pass over stacked parameters.
+    ("dqn stacked at rejax's config", "dqn", "CartPole-v1",
+     dict(REJAX_DQN, stacked_forward=True), "dqn"),
     ("dqn preset", "dqn", "CartPole-v1", None, "dqn"),
     ("ddpg at rejax's td3 config", "ddpg", "Pendulum-v1", dict(
         num_envs=1, buffer_size=10_000, learning_starts=1_000, batch_size=100, tau=0.05,
@@ -139,7 +142,7 @@ def main(argv=None):
     device = jax.devices()[0].device_kind
     print(f"device: {device}; jax {jax.__version__}; returns: greedy, {EVAL_EPISODES} episodes "
           "per seed, mean over seeds (min)")
-    print(f"{'case':<28}{'seeds':>6}{'ours steps/s':>14}{'return':>16}{'rejax steps/s':>15}"
+    print(f"{'case':<32}{'seeds':>6}{'ours steps/s':>14}{'return':>16}{'rejax steps/s':>15}"
           f"{'return':>16}{'ratio':>8}{'train/raw env':>15}")
     rows, peers = [], {}
     for name, algo, env_id, overrides, peer_algo in cases:
@@ -153,7 +156,7 @@ def main(argv=None):
             ratio = ours["steps_per_s"] / peer["steps_per_s"] if peer else None
             rows.append({"case": name, "algo": algo, "env": env_id, "seeds": seeds,
                          "ours": ours, "peer_algo": peer_algo, "rejax": peer, "ratio": ratio})
-            print(f"{name:<28}{seeds:>6}{ours['steps_per_s']:>14.3g}"
+            print(f"{name:<32}{seeds:>6}{ours['steps_per_s']:>14.3g}"
                   f"{ours['return_mean']:>9.1f} ({ours['return_min']:>5.0f})"
                   f"{_g(peer and peer['steps_per_s']):>15}"
                   f"{_g(peer and peer['return_mean'], '9.1f'):>9}"

@@ -7,6 +7,8 @@ import sys
 
 import pytest
 
+from jaxrl import checkpoint
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
@@ -57,10 +59,15 @@ def test_off_policy_defaults_run_from_the_command_line(tmp_path):
 
 def test_eight_seeds_compile_once(tmp_path):
     p = cli("--quiet", "--algo", "a2c", "--num-seeds", "8", "--total-steps", "20000",
-            "--eval-episodes", "2", "--out", str(tmp_path / "r"))
+            "--eval-episodes", "2", "--checkpoint-every", "0", "--out", str(tmp_path / "r"))
     assert p.returncode == 0, p.stderr
     summary = json.loads((tmp_path / "r" / "summary.json").read_text())
     assert summary["compiles"] == 1 and len(summary["eval_return_per_seed"]) == 8
+    # --checkpoint-every 0: one checkpoint only, of the last chunk (written after the clock stops).
+    chunks = {int(r.split(",")[0]) for r in
+              (tmp_path / "r" / "metrics.csv").read_text().splitlines()[1:]}
+    (ckpt,) = checkpoint.list_checkpoints(str(tmp_path / "r" / "checkpoints"))
+    assert checkpoint.chunk_of(ckpt) == max(chunks) == len(chunks) - 1
 
 
 def test_help_lists_the_chosen_algorithms_hyper_parameters():
