@@ -179,6 +179,7 @@ def main(argv=None):
                   f"{(peer['steps_per_s'] if peer else float('nan')):>12.3g}"
                   f"{(ratio if ratio else float('nan')):>8.2f}{ours['compile_s']:>10.2f}",
                   flush=True)
+            write_json(args.json, results)  # after every row: a run cut short keeps its rows
         if gym1:
             best = max(r["ours"]["steps_per_s"] for r in results["rows"] if r["env"] == env_id)
             print(f"{env_id:<26} gymnasium CPU: single {gym1['steps_per_s']:.3g}/s"

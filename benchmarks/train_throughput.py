@@ -54,6 +54,10 @@ CASES = [
         actor_lr=1e-3, critic_lr=1e-3, exploration_noise=0.3, activation="silu",
         hidden=(64, 64), max_grad_norm=100.0, total_steps=10_000), "td3"),
     ("ddpg preset", "ddpg", "Pendulum-v1", None, "td3"),
+    # Four times the preset's envs for the same 5,000 updates: the learner's work per env step
+    # falls 4x. CPU, 8 seeds: greedy -169.9 (worst -283) against the preset's -229.1 (-482). Not
+    # the preset because the 2021 report counts training episodes, which 16 envs spend 4x faster.
+    ("ddpg 16 envs", "ddpg", "Pendulum-v1", dict(num_envs=16, total_steps=80_000), "td3"),
 ]
 EVAL_EPISODES = 128
 

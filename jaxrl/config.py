@@ -43,7 +43,10 @@ PRESETS: dict[tuple[str, str], dict[str, Any]] = {
     # seed at 239).
     ("ppo", "CartPole-v1"): {"total_steps": 600_000, "num_envs": 24},
     # Standardised advantages: 8 of 8 seeds at 500 (without: 2 of 4 at jax 0.9.2 / flax 0.12.6).
-    ("a2c", "CartPole-v1"): {"total_steps": 500_000, "lr": 1e-3, "normalize_advantages": True},
+    # A small entropy bonus and 1M steps: 32 seeds, greedy mean 489.7 and 491.7 (worst 299, 366)
+    # in two samples, against 450.3 (worst 81, 64 seeds) for 500k steps at ent_coef 0.01.
+    ("a2c", "CartPole-v1"): {"total_steps": 1_000_000, "lr": 1e-3, "normalize_advantages": True,
+                             "ent_coef": 0.003},
     ("reinforce", "CartPole-v1"): {"total_steps": 500_000, "lr": 5e-3},
     ("a2c", "Acrobot-v1"): {"total_steps": 500_000, "lr": 1e-3},
     ("a3c", "CartPole-v1"): {"total_steps": 500_000, "lr": 5e-4, "optimizer": "adam"},
