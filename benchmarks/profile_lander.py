@@ -133,10 +133,10 @@ def main(argv=None):
     p.add_argument("--steps", type=int, default=20)
     p.add_argument("--trace-dir", default=None, help="keep the traces here (default: a temp dir)")
     p.add_argument("--json", default=None)
-    p.add_argument("--quick", action="store_true", help="CPU smoke run: 16 and 64 envs, 3 steps")
+    p.add_argument("--quick", action="store_true", help="CPU smoke run: 16 and 64 envs, 10 steps")
     args = p.parse_args(argv)
-    if args.quick:
-        args.batches, args.steps, args.mode = "16,64", 3, "30/10"
+    if args.quick:  # 64 envs x 10 steps is also lander_throughput's quick run: one compile less
+        args.batches, args.steps, args.mode = "16,64", 10, "30/10"
     trace_dir = args.trace_dir or tempfile.mkdtemp(prefix="jaxrl_profile_")
     device = jax.devices()[0].device_kind
     print(f"device: {device}; {args.env}, solver {args.mode}, {args.steps} steps per scan")

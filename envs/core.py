@@ -131,6 +131,16 @@ class Env:
 
     id: str = "Env"
 
+    # An env without instance state is its class: two of them behave identically, so they compare
+    # and hash equal, and a function jitted with one as a static argument is not compiled again
+    # for another made by a second `envs.make`. An env that holds state (a wrapper, the Brax and
+    # gymnasium adapters) keeps identity semantics.
+    def __eq__(self, other) -> bool:
+        return self is other or (type(self) is type(other) and not vars(self) and not vars(other))
+
+    def __hash__(self) -> int:
+        return hash(type(self)) if not vars(self) else object.__hash__(self)
+
     @property
     def default_params(self) -> EnvParams:
         raise NotImplementedError

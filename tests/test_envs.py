@@ -167,3 +167,24 @@ def test_make_rejects_unknown_ids_and_params_with_the_valid_choices():
 def test_make_overrides_params():
     env, params = envs.make("Pendulum-v1", g=9.81)
     assert params.g == 9.81 and params.max_steps_in_episode == 200
+
+
+def test_a_stateless_env_equals_another_of_its_class_and_jit_reuses_the_compile():
+    a, params = envs.make("CartPole-v1")
+    b, _ = envs.make("CartPole-v1")
+    assert a == b and hash(a) == hash(b)
+    assert a != envs.make("Acrobot-v1")[0]
+    assert envs.make("LunarLander-v3")[0] != envs.make("LunarLanderContinuous-v3")[0]  # subclass
+    # A wrapper holds state (its inner env): identity, as before.
+    w = EpisodeStats(a)
+    assert w == w and w != EpisodeStats(a) and hash(w) != hash(EpisodeStats(a))
+    traces = []
+
+    @functools.partial(jax.jit, static_argnums=0)
+    def first_obs(env, key):
+        traces.append(env)
+        return env.reset(key, params)[0]
+
+    key = jax.random.key(0)
+    assert np.array_equal(first_obs(a, key), first_obs(b, key))
+    assert len(traces) == 1
