@@ -45,7 +45,8 @@ class DQNConfig:
     exploration_fraction: float = field(0.2, "fraction of the run over which epsilon decays")
     max_grad_norm: float = field(10.0, "global gradient-norm clip")
     stacked_forward: bool = field(False, "MLP nets: all Q-values of a TD step in one vmapped "
-                                         "forward pass (fewer kernels; not yet timed on a GPU)")
+                                         "forward pass (fewer kernels, yet slower on an H100: "
+                                         "1.03e6 against 1.08e6 steps/s at rejax's config)")
 
 
 @struct.dataclass
