@@ -260,6 +260,11 @@ def _validate(run: RunConfig, algo_cfg, env, env_params) -> None:
     kind = "discrete" if isinstance(space, Discrete) else "continuous"
     if isinstance(space, Box) and len(space.shape) != 1:
         raise ConfigError(f"{run.env} has a {space.shape}-shaped action space; only vectors work")
+    obs_space = env.observation_space if getattr(env, "is_batch_env", False) else \
+        env.observation_space(env_params)
+    if getattr(algo_cfg, "stacked_forward", False) and len(obs_space.shape) == 3:
+        raise ConfigError("--stacked-forward works with MLP nets only; image observations use "
+                          "the Nature CNN")
     if kind not in ALGORITHMS[run.algo][2]:
         other = "continuous" if kind == "discrete" else "discrete"
         raise ConfigError(

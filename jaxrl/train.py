@@ -412,14 +412,16 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
     csv_logger = CSVLogger(metrics_csv) if out_dir and main_process else None
     if csv_logger:
         callbacks.append(csv_logger)
-    saved_last = []  # the final chunk's checkpoint is written after the clock stops
+    every = run.checkpoint_every
+
+    def periodic(index):  # chunks whose checkpoint is written inside the loop
+        return bool(every) and (index + 1) % every == 0
+
     if out_dir:  # every process: the checkpoint's gather is collective
-        every = run.checkpoint_every
 
         def save_checkpoint(info, states):
-            if every and (info.index + 1) % every == 0:
+            if periodic(info.index):
                 checkpoint.save(ckpt_dir, info.index, states, keep=run.keep_checkpoints)
-                saved_last[:] = [info.index] if info.last else []
 
         callbacks.append(save_checkpoint)
     progress = Progress(steps_per_seed, num_runs, quiet, desc=f"{run.algo} {run.env}")
@@ -443,9 +445,10 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
     run_s = time.perf_counter() - t_run
     chunks_run = len(history)
     stopped_early = start_chunk + chunks_run < num_chunks  # the time limit
-    if out_dir and chunks_run and not saved_last:  # outside the timing: a large replay buffer
-        checkpoint.save(ckpt_dir, start_chunk + chunks_run - 1, states,  # takes seconds to write
-                        keep=run.keep_checkpoints)
+    last_chunk = start_chunk + chunks_run - 1
+    # The last chunk's checkpoint, outside the timing (a large replay buffer takes seconds).
+    if out_dir and chunks_run and not periodic(last_chunk):
+        checkpoint.save(ckpt_dir, last_chunk, states, keep=run.keep_checkpoints)
     steps_per_seed = (start_chunk + chunks_run) * trainer.steps_per_chunk
 
     result = evaluate_states(run, algo, env, env_params, states,

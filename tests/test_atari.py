@@ -217,3 +217,5 @@ def test_atari_refuses_what_it_cannot_run(capsys):
     assert "ppo does not train on Atari yet" in capsys.readouterr().err
     assert main(["--algo", "dqn", "--env", "ALE/Pong-v5", "--num-seeds", "2"]) == 2
     assert "one seed per process" in capsys.readouterr().err
+    assert main(["--algo", "dqn", "--env", "ALE/Pong-v5", "--stacked-forward"]) == 2
+    assert "--stacked-forward works with MLP nets only" in capsys.readouterr().err
