@@ -103,6 +103,7 @@ def main(argv=None):
     p.add_argument("--steps", type=int, default=50_000_000, help="our env steps per seed")
     p.add_argument("--seeds", type=int, default=1)
     p.add_argument("--brax-steps", type=int, default=50_000_000)
+    p.add_argument("--brax-evals", type=int, default=10, help="evaluations over Brax PPO's run")
     p.add_argument("--extra", default="", help="extra flags for our runs, space-separated")
     p.add_argument("--out", default=None)
     p.add_argument("--json", default=None)
@@ -130,7 +131,8 @@ def main(argv=None):
     if "brax" in parts:
         import brax_ppo
 
-        r = brax_ppo.run("ant", args.brax_steps, args.backend)
+        r = brax_ppo.run("ant", args.brax_steps, args.backend, num_evals=args.brax_evals,
+                         verbose=True)
         results["brax_ppo"] = r
         print(f"brax PPO: {args.brax_steps:,} steps in {r['total_s']:.0f} s, "
               f"{r['steps_per_s_between_evals'] or 0:.3g} steps/s between evals, final eval "

@@ -69,34 +69,60 @@ def reference_episode(seed: int, continuous: bool, actions=None):
 
 @functools.cache
 def jax_runner(continuous: bool, params: lander.LunarLanderParams):
-    """jit(vmap(episode)) on replayed draws: per row, the heuristic where `use_heuristic`, else
-    the given actions. Runs until every episode has ended. Returns (obs (B, T+1, 8), rewards (B, T),
-    length (B,), ending code (B,): 0 sleep, 1 crash, 2 out, 3 timeout)."""
+    """jit of a batched run on replayed draws: per row, the heuristic where `use_heuristic`, else
+    the given actions. Steps until every episode of the batch has ended (a while loop, so a batch
+    of short episodes costs short ones). Returns (obs (B, T+1, 8), rewards (B, T), length (B,),
+    ending code (B,): 0 sleep, 1 crash, 2 out, 3 timeout); after an episode's end its rows are 0."""
     env = lander.LunarLanderContinuous() if continuous else lander.LunarLander()
+    reset = jax.vmap(env.reset_from, in_axes=(0, 0, 0, 0, None))
 
-    def episode(heights, force, wind, dispersion, actions, use_heuristic):
-        obs, state = env.reset_from(heights, force, wind, dispersion[0], params)
+    def step(obs, state, disp, fixed, use_heuristic):
+        a = jnp.where(use_heuristic, lander.heuristic(obs, continuous), fixed)
+        obs2, state2, r, term, info = env.step_from(state, a, disp, params)
+        code = jnp.where(info["landed"], 0, jnp.where(info["crashed"], 1,
+                                                      jnp.where(info["out_of_bounds"], 2, 3)))
+        return obs2, state2, r, term | (state2.time >= MAX_STEPS), code
 
-        def body(carry, xs):
-            obs, state, done, length, ending = carry
-            disp, fixed = xs
-            a = jnp.where(use_heuristic, lander.heuristic(obs, continuous), fixed)
-            obs2, state2, r, term, info = env.step_from(state, a, disp, params)
-            trunc = state2.time >= MAX_STEPS
+    def run(heights, force, wind, dispersion, actions, use_heuristic):
+        b = heights.shape[0]
+        obs, state = reset(heights, force, wind, dispersion[:, 0], params)
+        obs_buf = jnp.zeros((b, MAX_STEPS + 1, obs.shape[-1]), obs.dtype).at[:, 0].set(obs)
+        init = (0, obs, state, jnp.zeros(b, bool), jnp.zeros(b, jnp.int32),
+                jnp.full(b, 3, jnp.int32), obs_buf, jnp.zeros((b, MAX_STEPS), jnp.float32))
+
+        def cond(c):
+            return (c[0] < MAX_STEPS) & ~c[3].all()
+
+        def body(c):
+            t, obs, state, done, length, ending, obs_buf, rew_buf = c
+            obs2, state2, r, end, code = jax.vmap(step)(
+                obs, state, dispersion[:, t + 1], actions[:, t], use_heuristic)
             live = ~done
-            code = jnp.where(info["landed"], 0, jnp.where(info["crashed"], 1,
-                                                          jnp.where(info["out_of_bounds"], 2, 3)))
-            ending = jnp.where(live & (term | trunc), code, ending)
-            length = length + live
-            out = (jnp.where(live, obs2, obs), jnp.where(live, r, 0.0))
-            return (obs2, state2, done | term | trunc, length, ending), out
+            obs_buf = obs_buf.at[:, t + 1].set(jnp.where(live[:, None], obs2, 0.0))
+            rew_buf = rew_buf.at[:, t].set(jnp.where(live, r, 0.0))
+            ending = jnp.where(live & end, code, ending)
+            return (t + 1, obs2, state2, done | end, length + live, ending, obs_buf, rew_buf)
 
-        init = (obs, state, jnp.bool_(False), jnp.int32(0), jnp.int32(3))
-        (_, _, _, length, ending), (obs_seq, rewards) = jax.lax.scan(
-            body, init, (dispersion[1:], actions))
-        return jnp.concatenate([obs[None], obs_seq]), rewards, length, ending
+        _, _, _, _, length, ending, obs_buf, rew_buf = jax.lax.while_loop(cond, body, init)
+        return obs_buf, rew_buf, length, ending
 
-    return jax.jit(jax.vmap(episode))
+    return jax.jit(run)
+
+
+def run_in_groups(runner, args, length_hint, groups: int):
+    """`runner(*args)` over rows sorted by `length_hint` and cut into `groups` equal batches (the
+    last padded with copies of a row): each batch runs only as long as its longest episode, and
+    every batch has one shape, so one compile. Returns the outputs in the rows' original order."""
+    n = len(length_hint)
+    size = -(-n // groups)
+    order = np.argsort(np.asarray(length_hint), kind="stable")
+    order = np.concatenate([order, np.full(size * groups - n, order[-1])])
+    parts = [runner(*(x[jnp.asarray(order[g * size:(g + 1) * size])] for x in args))
+             for g in range(groups)]
+    merged = [np.concatenate([np.asarray(p[k]) for p in parts]) for k in range(len(parts[0]))]
+    inverse = np.empty(n, int)
+    inverse[order[:n]] = np.arange(n)
+    return tuple(m[inverse] for m in merged)
 
 
 def endings_of(codes) -> np.ndarray:

@@ -58,7 +58,7 @@ def test_vmap_over_a_batch_of_params(env_id):
     batch = jax.tree.map(lambda x: jnp.full((n,), x), params)
     batch = batch.replace(max_steps_in_episode=jnp.arange(1, n + 1))
     keys = jax.random.split(jax.random.key(1), n)
-    obs, state = jax.vmap(env.reset)(keys, batch)
+    obs, state = jax.jit(jax.vmap(env.reset))(keys, batch)  # jit: the landers' eager reset is slow
     space = env.action_space(params)
     actions = jax.vmap(space.sample)(keys)
     step = jax.jit(jax.vmap(env.step))

@@ -19,6 +19,7 @@ from lander_reference import (
     jax_runner,
     random_actions,
     reference_episode,
+    run_in_groups,
 )
 from scipy import stats
 
@@ -110,23 +111,24 @@ def runs(continuous):
     rand = random_actions(continuous, SEEDS)
     actions = np.concatenate([rand, rand, np.stack([a for _, _, a in patterns])])
     heur = np.arange(len(seeds)) < SEEDS
-    obs, rewards, length, ending = jax_runner(continuous, PARAMS)(
-        *batched_draws(seeds), jnp.asarray(actions), jnp.asarray(heur))
-    obs, rewards, length = np.asarray(obs), np.asarray(rewards), np.asarray(length)
+    ref = [reference_episode(seeds[b], continuous, None if heur[b] else actions[b])
+           for b in range(len(seeds))]
+    # The reference's lengths sort the rows into 4 batches of like length (one compile).
+    obs, rewards, length, ending = run_in_groups(
+        jax_runner(continuous, PARAMS),
+        (*batched_draws(seeds), jnp.asarray(actions), jnp.asarray(heur)),
+        [len(r[1]) for r in ref], groups=4)
     ending = endings_of(ending)
 
-    def group(lo, hi, use_heuristic):
-        ref = [reference_episode(seeds[b], continuous, None if use_heuristic else actions[b])
-               for b in range(lo, hi)]
+    def group(lo, hi):
         return dict(jax_ret=rewards[lo:hi].sum(1), jax_len=length[lo:hi], jax_end=ending[lo:hi],
-                    rewards=rewards[lo:hi], obs=obs[lo:hi], ref=ref,
-                    ref_ret=np.array([r[1].sum() for r in ref]),
-                    ref_len=np.array([len(r[1]) for r in ref]),
-                    ref_end=np.array([r[2] for r in ref]))
+                    rewards=rewards[lo:hi], obs=obs[lo:hi], ref=ref[lo:hi],
+                    ref_ret=np.array([r[1].sum() for r in ref[lo:hi]]),
+                    ref_len=np.array([len(r[1]) for r in ref[lo:hi]]),
+                    ref_end=np.array([r[2] for r in ref[lo:hi]]))
 
-    _RUNS[continuous] = dict(heuristic=group(0, SEEDS, True),
-                             random=group(SEEDS, 2 * SEEDS, False),
-                             patterns=(patterns, group(2 * SEEDS, len(seeds), False)))
+    _RUNS[continuous] = dict(heuristic=group(0, SEEDS), random=group(SEEDS, 2 * SEEDS),
+                             patterns=(patterns, group(2 * SEEDS, len(seeds))))
     return _RUNS[continuous]
 
 

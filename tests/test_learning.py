@@ -36,15 +36,18 @@ def test_dqn_learns_cartpole():
 
 
 def test_ddpg_learns_pendulum():
-    returns, _ = train_eval("ddpg", "Pendulum-v1", seed=5)
+    # The preset's 5,000 updates with (128, 128) layers instead of (256, 256), for the CPU budget
+    # (24 s instead of 51 s here): 11 of 12 seeds (seeds 5-7) scored >= -250, the worst -497.
+    returns, _ = train_eval("ddpg", "Pendulum-v1", seed=6, hidden=(128, 128))
     print("ddpg Pendulum-v1 greedy returns per seed:", returns)
     assert np.sum(returns >= -250) >= 3, returns
 
 
 def test_td3_learns_pendulum():
-    # Two seeds (CPU budget); a random policy scores about -1200 to -1500. Measured: -195 and -390
-    # of four seeds at this budget (TD3's delayed actor learns more slowly than DDPG here).
-    returns, _ = train_eval("td3", "Pendulum-v1", seed=7, num_seeds=2)
+    # Two seeds and (128, 128) layers (CPU budget); a random policy scores about -1200 to -1500.
+    # Measured: -224 and -216 here; seed 8's four seeds -182 to -450 (TD3's delayed actor learns
+    # more slowly than DDPG here).
+    returns, _ = train_eval("td3", "Pendulum-v1", seed=7, num_seeds=2, hidden=(128, 128))
     print("td3 Pendulum-v1 greedy returns per seed:", returns)
     assert np.all(returns >= -500), returns
 

@@ -44,7 +44,7 @@ def _shim():
 
 
 def run(env_name: str, steps: int, backend: str = "mjx", num_evals: int = 10, seed: int = 0,
-        **overrides) -> dict:
+        verbose: bool = False, **overrides) -> dict:
     warnings.filterwarnings("ignore")
     _shim()
     import jax
@@ -63,6 +63,8 @@ def run(env_name: str, steps: int, backend: str = "mjx", num_evals: int = 10, se
     def progress(num_steps, metrics):
         curve.append({"env_steps": int(num_steps), "seconds": time.perf_counter() - t0,
                       "eval_return": float(metrics.get("eval/episode_reward", float("nan")))})
+        if verbose:  # a point per evaluation, so a run cut short still shows its curve
+            print(f"brax PPO eval: {curve[-1]}", file=sys.stderr, flush=True)
 
     _, params, _ = ppo.train(environment=env, num_timesteps=steps, num_evals=num_evals,
                              seed=seed, progress_fn=progress, **config)
