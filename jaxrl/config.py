@@ -120,6 +120,15 @@ PRESETS[("a2c", "brax-ant")] = {"total_steps": 50_000_000, "num_envs": 4096, "ro
                                 "normalize_obs": True, "gae_lambda": 0.95,
                                 "normalize_advantages": True, "max_grad_norm": 1.0,
                                 "hidden": (256, 256), "activation": "silu"}
+# DDPG / TD3 on the Ant, at the scale of Brax's SAC: 128 envs, batch 512, a 1M replay started
+# at 8,192 transitions, discount 0.97, lr 3e-4, normalised observations; 32 gradient steps per
+# 128 env steps. Not yet measured on a GPU (benchmarks/ant.py --parts ddpg,td3).
+_ANT_OFF_POLICY = {"total_steps": 5_000_000, "num_envs": 128, "batch_size": 512,
+                   "buffer_size": 1_000_000, "learning_starts": 8_192, "gradient_steps": 32,
+                   "gamma": 0.97, "actor_lr": 3e-4, "critic_lr": 3e-4, "normalize_obs": True,
+                   "hidden": (256, 256)}
+PRESETS[("ddpg", "brax-ant")] = _ANT_OFF_POLICY
+PRESETS[("td3", "brax-ant")] = _ANT_OFF_POLICY
 # Atari (every ALE/ game): the Nature DQN's network and replay ratio (8 sampled transitions per
 # env step: its 32 every 4 steps), here 4 TD steps of batch 128 per update of 64 games; the
 # target copied every 150 updates (9,600 env steps; Nature: 10k); Huber loss; epsilon decayed

@@ -1,5 +1,6 @@
 """Running observation normalisation: the statistics equal the batch statistics of everything
-seen, gradients never move them, and PPO with it (and a reward scale) trains and checkpoints."""
+seen, gradients never move them, PPO with it (and a reward scale) trains and checkpoints, and
+DDPG keeps them in its state and acts on the standardised observation."""
 
 import jax
 import jax.numpy as jnp
@@ -54,3 +55,34 @@ def test_ppo_with_normalised_observations_and_a_reward_scale_trains_and_evaluate
     assert np.all(stats["count"] > 8192 - 1)  # every observation of both seeds' rollouts
     assert np.all(np.abs(stats["mean"][:, :2]) <= 1.0) and np.all(stats["var"] > 0)
     assert np.all(np.isfinite(summary["eval_return_per_seed"]))
+
+
+def test_ddpg_folds_every_observation_and_acts_on_the_standardised_one():
+    # TD3 is DDPG's `make` with other defaults: the same code path.
+    from jaxrl.agents.common import obs_norm_apply
+    from jaxrl.networks import DeterministicActor
+    from jaxrl.train import parse_args, setup, train
+
+    run, cfg, _ = parse_args(["--algo", "ddpg", "--env", "Pendulum-v1", "--num-seeds", "2",
+                              "--total-steps", "1000", "--num-envs", "4", "--learning-starts",
+                              "400", "--batch-size", "32", "--hidden", "16,16",
+                              "--normalize-obs", "--eval-episodes", "2"])
+    summary = train(run, cfg, quiet=True)
+    states = summary["states"]
+    stats = jax.tree.map(np.asarray, states.obs_norm)
+    steps = summary["env_steps_per_seed"]  # 1000 rounded up to whole chunks
+    assert steps >= 1000
+    np.testing.assert_allclose(stats["count"], steps + 1e-4, rtol=1e-6)
+    # Pendulum's observation is (cos, sin, angular velocity): the first two lie in [-1, 1].
+    assert np.all(np.abs(stats["mean"][:, :2]) <= 1.0) and np.all(stats["var"] > 0)
+    assert np.all(np.isfinite(summary["eval_return_per_seed"]))
+    # The policy params carry the statistics: the greedy action is the actor's on the
+    # standardised observation.
+    algo = setup(run, cfg).algo
+    one = jax.tree.map(lambda x: x[0], states)
+    obs = jnp.array([0.5, -0.8, 3.0])
+    actor = DeterministicActor(1, (-2.0,), (2.0,), (16, 16), "relu")
+    expected = actor.apply(one.actor, obs_norm_apply(one.obs_norm, obs))
+    got = algo.act(algo.policy_params(one), obs, jax.random.key(0), greedy=True)
+    np.testing.assert_allclose(got, expected, rtol=1e-6)
+    assert not np.allclose(got, actor.apply(one.actor, obs))  # the raw observation acts otherwise

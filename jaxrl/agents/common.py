@@ -86,6 +86,32 @@ def apply_gradients(tx, grads, opt_state, params, lr):
     return params, opt_state
 
 
+def obs_norm_init(obs_shape) -> dict:
+    """Running observation statistics before any data: mean 0, variance 1, a tiny count."""
+    return {"mean": jnp.zeros(obs_shape, jnp.float32), "var": jnp.ones(obs_shape, jnp.float32),
+            "count": jnp.float32(1e-4)}
+
+
+def obs_norm_apply(stats: dict, obs):
+    """The observation standardised by the statistics, clipped to +-10; no gradient reaches
+    the statistics."""
+    stats = jax.lax.stop_gradient(stats)
+    return jnp.clip((obs - stats["mean"]) / jnp.sqrt(stats["var"] + 1e-8), -10.0, 10.0)
+
+
+def obs_norm_fold(stats: dict, obs) -> dict:
+    """Fold a batch of observations [..., *obs_shape] into the statistics (the parallel form
+    of Welford's algorithm: Chan et al.)."""
+    shape = stats["mean"].shape
+    x = obs.reshape((-1, *shape))
+    n, mean, var = jnp.float32(x.shape[0]), x.mean(0), x.var(0)
+    total = stats["count"] + n
+    delta = mean - stats["mean"]
+    new_mean = stats["mean"] + delta * n / total
+    m2 = stats["var"] * stats["count"] + var * n + delta**2 * stats["count"] * n / total
+    return {"mean": new_mean, "var": m2 / total, "count": total}
+
+
 class ActorCritic:
     """A policy network and a separate value network over the same observation.
 
@@ -109,30 +135,17 @@ class ActorCritic:
         dummy = jnp.zeros(self.obs_shape, jnp.float32)
         params = {"policy": self.policy.init(k1, dummy), "value": self.value.init(k2, dummy)}
         if self.normalize_obs:
-            params["obs_norm"] = {"mean": jnp.zeros(self.obs_shape, jnp.float32),
-                                  "var": jnp.ones(self.obs_shape, jnp.float32),
-                                  "count": jnp.float32(1e-4)}
+            params["obs_norm"] = obs_norm_init(self.obs_shape)
         return params
 
     def _obs(self, params, obs):
-        if not self.normalize_obs:
-            return obs
-        stats = jax.lax.stop_gradient(params["obs_norm"])
-        return jnp.clip((obs - stats["mean"]) / jnp.sqrt(stats["var"] + 1e-8), -10.0, 10.0)
+        return obs_norm_apply(params["obs_norm"], obs) if self.normalize_obs else obs
 
     def update_obs_norm(self, params, obs):
-        """Fold a batch of observations [..., *obs_shape] into the running statistics (the
-        parallel form of Welford's algorithm)."""
+        """Fold a batch of observations [..., *obs_shape] into the running statistics."""
         if not self.normalize_obs:
             return params
-        x = obs.reshape((-1, *self.obs_shape))
-        stats = params["obs_norm"]
-        n, mean, var = jnp.float32(x.shape[0]), x.mean(0), x.var(0)
-        total = stats["count"] + n
-        delta = mean - stats["mean"]
-        new_mean = stats["mean"] + delta * n / total
-        m2 = stats["var"] * stats["count"] + var * n + delta**2 * stats["count"] * n / total
-        return {**params, "obs_norm": {"mean": new_mean, "var": m2 / total, "count": total}}
+        return {**params, "obs_norm": obs_norm_fold(params["obs_norm"], obs)}
 
     def dist(self, params, obs):
         return self.policy.apply(params["policy"], self._obs(params, obs))

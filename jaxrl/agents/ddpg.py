@@ -6,6 +6,9 @@ noise scaled to the action bounds — stores the transitions, and takes `gradien
 critic (TD to r + gamma (1 - terminated) Q'(s', mu'(s'))) and actor (-Q(s, mu(s))) learning,
 each followed by Polyak updates of both targets. Deviations from the paper: no batch norm;
 Gaussian noise by default (OU optional); the final obs is used to bootstrap on truncation.
+With `normalize_obs`, actor and critic see observations standardised by running statistics
+(folded in from every rollout, kept in the state and in the policy params); the replay keeps the
+raw observations, standardised when sampled by the statistics of that moment (as Brax's SAC).
 """
 
 from __future__ import annotations
@@ -17,7 +20,16 @@ import jax.numpy as jnp
 from flax import struct
 
 from jaxrl import losses, replay
-from jaxrl.agents.common import Algorithm, apply_gradients, field, hyperparams, make_optimizer
+from jaxrl.agents.common import (
+    Algorithm,
+    apply_gradients,
+    field,
+    hyperparams,
+    make_optimizer,
+    obs_norm_apply,
+    obs_norm_fold,
+    obs_norm_init,
+)
 from jaxrl.networks import DeterministicActor, QCritic
 from jaxrl.rollout import EnvCarry, episode_metrics, rollout, vec_env_for
 
@@ -41,6 +53,8 @@ class DDPGConfig:
     exploration_noise: float = field(0.1, "noise std as a fraction of the half action range")
     ou_theta: float = field(0.15, "OU mean reversion (noise=ou)")
     max_grad_norm: float = field(10.0, "global gradient-norm clip")
+    normalize_obs: bool = field(False, "standardise observations by running statistics (kept "
+                                "in the state; the replay keeps raw observations)")
     # TD3's three changes (Fujimoto et al. 2018; jaxrl/agents/td3.py turns them on):
     twin_critics: bool = field(False, "two critics; targets take their minimum (TD3)")
     policy_delay: int = field(1, "critic steps per actor and target update (TD3: 2)")
@@ -63,6 +77,7 @@ class DDPGState:
     key: jax.Array
     hp: dict
     updates: jax.Array
+    obs_norm: dict | None = None  # running observation statistics (normalize_obs)
 
 
 class Critics:
@@ -119,7 +134,17 @@ def make(env, env_params, config: DDPGConfig = DDPGConfig(), total_steps: int | 
     def tx(hp):
         return make_optimizer("adam", hp["max_grad_norm"])
 
+    def norm(stats, obs):  # identity unless normalize_obs
+        return obs_norm_apply(stats, obs) if config.normalize_obs else obs
+
+    def policy_params(state):
+        if config.normalize_obs:  # the statistics travel with the actor (evaluation, export)
+            return {"actor": state.actor, "obs_norm": state.obs_norm}
+        return state.actor
+
     def act(params, obs, key, greedy=False):
+        if config.normalize_obs:
+            params, obs = params["actor"], norm(params["obs_norm"], obs)
         a = actor.apply(params, obs)
         if greedy:
             return a
@@ -137,6 +162,7 @@ def make(env, env_params, config: DDPGConfig = DDPGConfig(), total_steps: int | 
             a_params, c_params, a_params, c_params, tx(hp).init(a_params), tx(hp).init(c_params),
             replay.init(example, config.buffer_size), EnvCarry(env_state, obs),
             jnp.zeros((config.num_envs, vec_env.action_dim)), key, hp, jnp.int32(0),
+            obs_norm_init(vec_env.obs_shape) if config.normalize_obs else None,
         )
 
     def target_action(params, next_obs, key, hp):
@@ -153,6 +179,8 @@ def make(env, env_params, config: DDPGConfig = DDPGConfig(), total_steps: int | 
         hp = state.hp
         k_batch, k_target = jax.random.split(key) if config.target_noise > 0 else (key, key)
         batch = replay.sample(state.buffer, k_batch, config.batch_size)
+        batch = {**batch, "obs": norm(state.obs_norm, batch["obs"]),
+                 "next_obs": norm(state.obs_norm, batch["next_obs"])}
         next_action = target_action(state.actor_target, batch["next_obs"], k_target, hp)
         next_q = jnp.min(critics.all(state.critic_target, batch["next_obs"], next_action), axis=0)
         target_q = batch["reward"] + hp["gamma"] * (1.0 - batch["terminated"]) * next_q
@@ -191,7 +219,8 @@ def make(env, env_params, config: DDPGConfig = DDPGConfig(), total_steps: int | 
         warm = state.buffer.size < config.learning_starts
 
         def policy(k, obs):
-            a = jnp.clip(actor.apply(state.actor, obs) + noise * half_range, low, high)
+            a = actor.apply(state.actor, norm(state.obs_norm, obs))
+            a = jnp.clip(a + noise * half_range, low, high)
             a = jnp.where(warm, vec_env.sample_actions(k), a)
             return a, jnp.zeros(obs.shape[0])
 
@@ -201,6 +230,8 @@ def make(env, env_params, config: DDPGConfig = DDPGConfig(), total_steps: int | 
         done = (traj.terminated[0] | traj.truncated[0])[:, None]
         state = state.replace(buffer=replay.add(state.buffer, items), env=env_carry, key=key,
                               noise=jnp.where(done, 0.0, noise))
+        if config.normalize_obs:  # fold in what was observed, before learning from it
+            state = state.replace(obs_norm=obs_norm_fold(state.obs_norm, traj.obs))
 
         def train(state):
             steps = state.updates * config.gradient_steps + jnp.arange(config.gradient_steps)
@@ -223,7 +254,7 @@ def make(env, env_params, config: DDPGConfig = DDPGConfig(), total_steps: int | 
         init=init,
         update=update,
         act=act,
-        policy_params=lambda state: state.actor,
+        policy_params=policy_params,
         steps_per_update=config.num_envs,
         vmap_seeds=not getattr(vec_env, "is_batch_env", False),
     )
