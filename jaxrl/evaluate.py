@@ -33,8 +33,10 @@ def run_episodes(env: Env, env_params: EnvParams, act, policy_params, key, num_e
                  greedy: bool = True, max_steps: int | None = None) -> EpisodeResult:
     """Play `num_episodes` episodes in parallel with `act(params, obs, key, greedy)`.
 
-    Each env plays exactly one episode (steps after its end are ignored); the scan runs for
-    `max_steps` (default: the env's episode limit, which must then be a concrete number).
+    Each env plays exactly one episode (steps after its end are ignored); the loop stops when
+    every episode has ended, after `max_steps` at most (default: the env's episode limit, which
+    must then be a concrete number). Step t uses the t-th of `max_steps` keys split up front, so
+    the result does not depend on where the loop stops.
     """
     if max_steps is None:
         max_steps = int(env_params.max_steps_in_episode)
@@ -49,9 +51,11 @@ def _run_episodes(env, env_params, act, policy_params, key, num_episodes, greedy
         jax.random.split(k_reset, num_episodes), env_params
     )
 
-    def body(carry, key):
-        obs, state, alive, ret, length, term_flag, last = carry
-        k_act, k_env = jax.random.split(key)
+    keys = jax.random.split(k_run, max_steps)
+
+    def body(carry):
+        t, obs, state, alive, ret, length, term_flag, last = carry
+        k_act, k_env = jax.random.split(keys[t])
         action = jax.vmap(act, in_axes=(None, 0, 0, None))(
             policy_params, obs, jax.random.split(k_act, num_episodes), greedy
         )
@@ -63,9 +67,10 @@ def _run_episodes(env, env_params, act, policy_params, key, num_episodes, greedy
         term_flag = term_flag | (alive & term)
         last = jnp.where(alive, reward, last)
         alive = alive & ~(term | trunc)
-        return (obs, state, alive, ret, length, term_flag, last), None
+        return (t + 1, obs, state, alive, ret, length, term_flag, last)
 
     init = (
+        0,
         obs,
         state,
         jnp.ones(num_episodes, bool),
@@ -74,8 +79,8 @@ def _run_episodes(env, env_params, act, policy_params, key, num_episodes, greedy
         jnp.zeros(num_episodes, bool),
         jnp.zeros(num_episodes),
     )
-    (_, _, _, ret, length, term, last), _ = jax.lax.scan(
-        body, init, jax.random.split(k_run, max_steps))
+    _, _, _, _, ret, length, term, last = jax.lax.while_loop(
+        lambda c: (c[0] < max_steps) & jnp.any(c[3]), body, init)
     return EpisodeResult(ret, length, term, last)
 
 

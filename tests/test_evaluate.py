@@ -1,0 +1,53 @@
+"""Evaluation episodes: the loop stops once every episode has ended, with the same result as
+stepping every env for the whole episode limit."""
+
+import jax
+import numpy as np
+
+import envs
+from envs.wrappers import ClipAction
+from jaxrl.evaluate import run_episodes
+
+
+def _full_length_reference(env, params, act, key, n, max_steps):
+    """Every env stepped max_steps times, with the keys run_episodes uses; only the steps
+    before each episode's end count."""
+    env = ClipAction(env)
+    k_reset, k_run = jax.random.split(key)
+    obs, state = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(k_reset, n), params)
+    ret, length = np.zeros(n), np.zeros(n, int)
+    alive, term_flag = np.ones(n, bool), np.zeros(n, bool)
+    step = jax.jit(jax.vmap(env.step, in_axes=(0, 0, 0, None)))
+    for k in jax.random.split(k_run, max_steps):
+        k_act, k_env = jax.random.split(k)
+        action = jax.vmap(act, in_axes=(None, 0, 0, None))(None, obs, jax.random.split(k_act, n),
+                                                          False)
+        obs, state, reward, term, trunc, _ = step(jax.random.split(k_env, n), state, action,
+                                                  params)
+        ret += np.where(alive, np.asarray(reward), 0.0)
+        length += alive
+        term_flag |= alive & np.asarray(term)
+        alive &= ~np.asarray(term | trunc)
+    return ret, length, term_flag
+
+
+def test_episodes_stop_early_and_equal_a_full_length_run():
+    env, params = envs.make("CartPole-v1")
+    space = env.action_space(params)
+
+    def act(p, obs, key, greedy):
+        return space.sample(key)
+
+    key = jax.random.key(5)
+    result = run_episodes(env, params, act, None, key, 8, greedy=False, max_steps=60)
+    ret, length, term = _full_length_reference(env, params, act, key, 8, 60)
+    np.testing.assert_allclose(np.asarray(result.returns), ret)
+    np.testing.assert_array_equal(np.asarray(result.lengths), length)
+    np.testing.assert_array_equal(np.asarray(result.terminated), term)
+    # Random CartPole episodes last ~22 steps: all ended before the limit, and one that had not
+    # ended by 60 steps would show length 60 without termination.
+    assert np.all(length < 60) and np.all(term)
+    # No pole falls in 5 steps: cut by max_steps, every episode has length 5, not terminated.
+    short = run_episodes(env, params, act, None, key, 8, greedy=False, max_steps=5)
+    np.testing.assert_array_equal(np.asarray(short.lengths), 5)
+    assert not np.any(np.asarray(short.terminated))
