@@ -48,6 +48,10 @@ CASES = [
     # The same with every Q-value of a TD step in one vmapped pass over stacked parameters.
     ("dqn stacked at rejax's config", "dqn", "CartPole-v1",
      dict(REJAX_DQN, stacked_forward=True), "dqn"),
+    # The same with the target's Q-values of all 5 TD steps in one pass before them: 2 forward
+    # passes per TD step instead of 3, the same arithmetic.
+    ("dqn fused at rejax's config", "dqn", "CartPole-v1",
+     dict(REJAX_DQN, fused_forward=True), "dqn"),
     ("dqn preset", "dqn", "CartPole-v1", None, "dqn"),
     ("ddpg at rejax's td3 config", "ddpg", "Pendulum-v1", dict(
         num_envs=1, buffer_size=10_000, learning_starts=1_000, batch_size=100, tau=0.05,

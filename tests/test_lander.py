@@ -327,25 +327,24 @@ def test_render_draws_gymnasiums_picture_and_writes_a_gif(tmp_path):
 
 
 def test_the_cpu_solver_fences_change_no_trajectory():
-    """`solver_fences` (on by default on the CPU) only cuts XLA's fusions: 32 random episodes'
-    first 150 steps, landings included, come out the same with and without them."""
+    """`solver_fences` (on by default on the CPU) only cuts XLA's fusions: 400 auto-resetting
+    steps of one env under random actions (several episodes, each ending in contact with the
+    ground) come out the same with and without them. One env, not a batch: the two compiles
+    (the unfenced one is the dear one) are the test's cost."""
     env = lander.LunarLander()
-    n, steps = 32, 150
 
     def run(params):
         def body(state, k):
-            ks = jax.random.split(k, n + 1)
-            a = jax.random.randint(ks[0], (n,), 0, 4)
-            obs, state, r, term, trunc, _ = jax.vmap(env.step, in_axes=(0, 0, 0, None))(
-                ks[1:], state, a, params)
+            ka, ks = jax.random.split(k)
+            obs, state, r, term, _, _ = env.step(ks, state, jax.random.randint(ka, (), 0, 4),
+                                                     params)
             return state, (obs, r, term)
 
-        _, state = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(jax.random.key(3), n),
-                                                         params)
-        return jax.lax.scan(body, state, jax.random.split(jax.random.key(4), steps))[1]
+        _, state = env.reset(jax.random.key(3), params)
+        return jax.lax.scan(body, state, jax.random.split(jax.random.key(4), 400))[1]
 
     fenced, plain = (jax.jit(run)(PARAMS.replace(solver_fences=f)) for f in (True, False))
-    assert bool(jnp.any(fenced[2])), "no episode ended: the test would not cover contacts"
+    assert int(jnp.sum(fenced[2])) >= 2, "fewer than two episodes ended: too few contacts"
     np.testing.assert_array_equal(np.asarray(fenced[2]), np.asarray(plain[2]))
     np.testing.assert_allclose(np.asarray(fenced[0]), np.asarray(plain[0]), atol=1e-4)
     np.testing.assert_allclose(np.asarray(fenced[1]), np.asarray(plain[1]), atol=1e-3)

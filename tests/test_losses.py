@@ -131,7 +131,7 @@ def test_gaussian_by_hand():
 
 
 @pytest.mark.parametrize("double", [False, True], ids=["dqn", "double"])
-def test_dqn_loss_in_one_stacked_forward_pass_equals_separate_passes(double):
+def test_dqn_loss_in_stacked_or_fused_forward_passes_equals_separate_passes(double):
     from jaxrl.agents.dqn import dqn_loss
     from jaxrl.networks import QNet
 
@@ -153,9 +153,36 @@ def test_dqn_loss_in_one_stacked_forward_pass_equals_separate_passes(double):
         return jnp.mean(0.5 * err**2)
 
     want, want_grad = jax.value_and_grad(by_hand)(params)
-    for stacked in (False, True):
-        f = lambda p: dqn_loss(net, p, target, batch, hp, double, "mse", stacked)[0]  # noqa: E731
+    q_t = net.apply(target, batch["next_obs"])  # fused: the target's pass, made before the loss
+    for stacked, fused in ((False, False), (True, False), (False, True)):
+        f = lambda p: dqn_loss(net, p, target, batch, hp, double, "mse", stacked,  # noqa: E731
+                               q_t=q_t if fused else None)[0]
         got, grad = jax.value_and_grad(f)(params)
         np.testing.assert_allclose(got, want, rtol=1e-6)
         jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-7),
                      grad, want_grad)
+
+
+def test_dqn_updates_with_fused_forward_passes_equal_the_plain_ones():
+    """`fused_forward` batches the same Q-values into fewer passes (the target's for all TD
+    steps of an update at once): 30 updates of 3 TD steps, past learning_starts, give the same
+    parameters and losses as the plain updates."""
+    import envs
+    from jaxrl.agents import dqn
+
+    env, env_params = envs.make("CartPole-v1")
+
+    def run(fused):
+        cfg = dqn.DQNConfig(num_envs=4, learning_starts=32, batch_size=16, gradient_steps=3,
+                            hidden=(16, 16), tau=0.5, fused_forward=fused)
+        algo = dqn.make(env, env_params, cfg, total_steps=1_000)
+        state = algo.init(jax.random.key(0))
+        state, metrics = jax.lax.scan(lambda s, _: algo.update(s), state, None, 30)
+        return state.params, metrics["loss"]
+
+    (p_fused, loss_fused), (p_plain, loss_plain) = jax.jit(run, static_argnums=0)(True), \
+        jax.jit(run, static_argnums=0)(False)
+    assert float(jnp.sum(loss_plain > 0)) >= 20  # most updates learned
+    np.testing.assert_allclose(loss_fused, loss_plain, rtol=1e-4, atol=1e-6)
+    jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5),
+                 p_fused, p_plain)

@@ -47,6 +47,9 @@ class DQNConfig:
     stacked_forward: bool = field(False, "MLP nets: all Q-values of a TD step in one vmapped "
                                          "forward pass (fewer kernels, yet slower on an H100: "
                                          "1.03e6 against 1.08e6 steps/s at rejax's config)")
+    fused_forward: bool = field(False, "the target net's Q-values of all gradient steps of an "
+                                       "update in one pass before them (exact: the target is "
+                                       "fixed within an update): fewer, larger kernels")
 
 
 @struct.dataclass
@@ -66,14 +69,19 @@ def epsilon(hp, env_steps, decay_steps):
     return hp["eps_start"] + frac * (hp["eps_end"] - hp["eps_start"])
 
 
-def q_values(q_net, params, target_params, obs, next_obs, double: bool, stacked: bool):
+def q_values(q_net, params, target_params, obs, next_obs, double: bool, stacked: bool,
+             q_t=None):
     """(Q(obs), Q_target(next_obs), Q(next_obs) or None): every Q-value the TD loss needs.
 
     stacked: one forward pass over the parameter sets stacked on a new axis (vmap), so each
     layer is one batched matmul instead of two or three: fewer, larger kernels per TD step,
     which is what bounds a small learner on a GPU. Only Q(obs) carries a gradient.
+    q_t: Q_target(next_obs), computed before the TD steps (`fused_forward`).
     """
     frozen = jax.lax.stop_gradient
+    if q_t is not None:
+        q_online = frozen(q_net.apply(params, next_obs)) if double else None
+        return q_net.apply(params, obs), frozen(q_t), q_online
     nets = [params, frozen(target_params)] + ([frozen(params)] if double else [])
     inputs = [obs, next_obs] + ([next_obs] if double else [])
     if not stacked:
@@ -84,9 +92,9 @@ def q_values(q_net, params, target_params, obs, next_obs, double: bool, stacked:
 
 
 def dqn_loss(q_net, params, target_params, batch, hp, double: bool, kind: str,
-             stacked: bool = False):
+             stacked: bool = False, q_t=None):
     q_tm1, q_t, q_t_online = q_values(q_net, params, target_params, batch["obs"],
-                                      batch["next_obs"], double, stacked)
+                                      batch["next_obs"], double, stacked, q_t)
     discount = hp["gamma"] * (1.0 - batch["terminated"])
     if double:
         target = losses.double_q_learning_target(batch["reward"], discount, q_t, q_t_online)
@@ -117,6 +125,13 @@ def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | No
     def tx(hp):
         return make_optimizer("adam", hp["max_grad_norm"])
 
+    def target_q_values(target_params, next_obs):
+        """[G, B, A] target Q-values of G minibatches in one pass (`fused_forward`), or None."""
+        if not config.fused_forward:
+            return None
+        flat = next_obs.reshape((-1,) + next_obs.shape[2:])
+        return q_net.apply(target_params, flat).reshape(next_obs.shape[:2] + (-1,))
+
     def act(params, obs, key, greedy=False, eps=None):
         q = q_net.apply(params, obs)
         greedy_action = jnp.argmax(q, axis=-1).astype(jnp.int32)
@@ -138,11 +153,12 @@ def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | No
                         replay.init(example, config.buffer_size), EnvCarry(env_state, obs), key,
                         hp, jnp.int32(0))
 
-    def learn(carry, batch):
+    def learn(carry, xs):
         params, opt_state, target_params, hp = carry
+        batch, q_t = xs
         grads, metrics = jax.grad(dqn_loss, argnums=1, has_aux=True)(
             q_net, params, target_params, batch, hp, config.double, config.loss,
-            stacked=config.stacked_forward and not image
+            stacked=config.stacked_forward and not image, q_t=q_t
         )
         params, opt_state = apply_gradients(tx(hp), grads, opt_state, params, hp["lr"])
         return (params, opt_state, target_params, hp), metrics
@@ -163,8 +179,9 @@ def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | No
             params, opt_state, buffer = operands
             keys = jax.random.split(k_learn, config.gradient_steps)
             batches = jax.vmap(lambda k: replay.sample(buffer, k, config.batch_size))(keys)
+            q_t = target_q_values(state.target_params, batches["next_obs"])
             (params, opt_state, _, _), metrics = jax.lax.scan(
-                learn, (params, opt_state, state.target_params, state.hp), batches)
+                learn, (params, opt_state, state.target_params, state.hp), (batches, q_t))
             return (params, opt_state), jax.tree.map(jnp.mean, metrics)
 
         def skip(operands):
