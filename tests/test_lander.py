@@ -337,7 +337,7 @@ def test_the_cpu_solver_fences_change_no_trajectory():
         def body(state, k):
             ka, ks = jax.random.split(k)
             obs, state, r, term, _, _ = env.step(ks, state, jax.random.randint(ka, (), 0, 4),
-                                                     params)
+                                                 params)
             return state, (obs, r, term)
 
         _, state = env.reset(jax.random.key(3), params)
