@@ -74,7 +74,13 @@ def adapter(num_envs: int, steps: int, backend: str) -> dict:
     return out
 
 
-def train_ours(algo: str, steps: int, out: str | None, seeds: int, extra: list[str]) -> dict:
+# Flags that ant.py sets itself: in --extra they would be overridden without a word.
+OWN_FLAGS = {"--algo": "--parts", "--env": "(the Ant)", "--num-seeds": "--seeds",
+             "--total-steps": "--steps"}
+
+
+def train_ours(algo: str, steps: int, out: str | None, seeds: int, extra: list[str],
+               quiet: bool = False) -> dict:
     from jaxrl.train import parse_args, train
 
     argv = ["--algo", algo, "--env", "brax-ant", "--num-seeds", str(seeds), "--total-steps",
@@ -84,7 +90,7 @@ def train_ours(algo: str, steps: int, out: str | None, seeds: int, extra: list[s
     if out_dir:
         os.makedirs(out_dir, exist_ok=True)
     t0 = time.perf_counter()
-    summary = train(run, cfg, quiet=True, out_dir=out_dir)
+    summary = train(run, cfg, quiet=quiet, out_dir=out_dir)  # the bar shows a long run's progress
     history = summary.get("history") or []
     return {"algo": algo, "seeds": seeds, "env_steps_per_seed": summary["env_steps_per_seed"],
             "wall_s": time.perf_counter() - t0, "train_s": summary["train_seconds"],
@@ -108,7 +114,12 @@ def main(argv=None):
     p.add_argument("--extra", default="", help="extra flags for our runs, space-separated")
     p.add_argument("--out", default=None)
     p.add_argument("--json", default=None)
+    p.add_argument("--quiet", action="store_true", help="no progress bar for our training runs")
     args = p.parse_args(argv)
+    for flag in args.extra.split():
+        own = OWN_FLAGS.get(flag.split("=")[0])
+        if own:
+            p.error(f"{flag.split('=')[0]} in --extra would be overridden: use {own}")
     parts = args.parts.split(",")
     results = {"device": jax.devices()[0].device_kind, "date": time.strftime("%Y-%m-%d"),
                "args": vars(args)}
@@ -123,7 +134,8 @@ def main(argv=None):
         write_json(args.json, results)
     for algo in ("ppo", "a2c", "ddpg", "td3"):
         if algo in parts:
-            r = train_ours(algo, args.steps, args.out, args.seeds, args.extra.split())
+            r = train_ours(algo, args.steps, args.out, args.seeds, args.extra.split(),
+                           quiet=args.quiet)
             results[algo] = r
             print(f"ours {algo}: {r['env_steps_per_seed']:,} steps in {r['train_s']:.0f} s "
                   f"(compile {r['compile_s']:.0f} s), {r['steps_per_s']:.3g} steps/s, "

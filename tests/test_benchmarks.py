@@ -189,3 +189,13 @@ def test_profile_lander_quick():
     assert [r["num_envs"] for r in results["rows"]] == [16, 64]
     assert all(r["kernels"] > 0 and 0 < r["busy_fraction"] <= 1.0 for r in results["rows"])
     assert "fixed_us_per_step" in results
+
+
+def test_ant_refuses_extra_flags_that_its_own_flags_would_override(capsys):
+    import ant
+    import pytest
+
+    for extra, own in (("--total-steps 400000000", "--steps"), ("--num-seeds=3", "--seeds")):
+        with pytest.raises(SystemExit):
+            ant.main(["--parts", "ppo", f"--extra={extra}"])
+        assert f"would be overridden: use {own}" in capsys.readouterr().err
