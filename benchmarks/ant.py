@@ -31,10 +31,12 @@ from common import write_json  # noqa: E402
 import jax  # noqa: E402
 
 
-def adapter(num_envs: int, steps: int, backend: str) -> dict:
-    from env_throughput import bench_ours, time_jax
+def adapter(num_envs: int, steps: int, backend: str, repeats: int = 5) -> dict:
+    """Ours (MJX only), Brax with its training wrappers and bare Brax: one scan of `steps`
+    random-action steps each, timed interleaved (best of `repeats`) after two warm-ups, so that
+    a clock or load change falls on all three alike."""
+    from env_throughput import ours_runner, time_interleaved
 
-    ours = bench_ours("brax-ant", num_envs, steps) if backend == "mjx" else None
     from envs.brax import quiet_brax
 
     with quiet_brax():
@@ -45,6 +47,7 @@ def adapter(num_envs: int, steps: int, backend: str) -> dict:
     wrapped = brax_wrappers.wrap(base, episode_length=1000)  # vmap + episodes + auto-reset
 
     def scan_wrapped(key):
+        key = jax.random.key_data(key)  # Brax takes raw keys
         state = wrapped.reset(jax.random.split(key, num_envs))
 
         def body(state, k):
@@ -55,6 +58,7 @@ def adapter(num_envs: int, steps: int, backend: str) -> dict:
         return state.obs, state.reward
 
     def scan_bare(key):
+        key = jax.random.key_data(key)
         state = jax.vmap(base.reset)(jax.random.split(key, num_envs))
 
         def body(state, k):
@@ -64,13 +68,17 @@ def adapter(num_envs: int, steps: int, backend: str) -> dict:
         state, _ = jax.lax.scan(body, state, jax.random.split(key, steps))
         return state.obs, state.reward
 
-    out = {"envs": num_envs, "steps": steps, "backend": backend, "ours": ours}
-    for name, fn in (("brax_wrapped", scan_wrapped), ("brax_bare", scan_bare)):
-        compile_s, run_s = time_jax(jax.jit(fn), jax.random.PRNGKey(0))
+    names = ["brax_wrapped", "brax_bare"]
+    fns = [jax.jit(scan_wrapped), jax.jit(scan_bare)]
+    if backend == "mjx":  # our adapter's default backend
+        names, fns = ["ours", *names], [ours_runner("brax-ant", num_envs, steps), *fns]
+    timed = time_interleaved(fns, jax.random.key(0), repeats=repeats)
+    out = {"envs": num_envs, "steps": steps, "backend": backend, "repeats": repeats, "ours": None}
+    for name, (compile_s, run_s) in zip(names, timed, strict=True):
         out[name] = {"compile_s": compile_s, "steps_per_s": num_envs * steps / run_s}
-    if ours:
-        out["ratio_vs_wrapped"] = ours["steps_per_s"] / out["brax_wrapped"]["steps_per_s"]
-        out["ratio_vs_bare"] = ours["steps_per_s"] / out["brax_bare"]["steps_per_s"]
+    if out["ours"]:
+        out["ratio_vs_wrapped"] = out["ours"]["steps_per_s"] / out["brax_wrapped"]["steps_per_s"]
+        out["ratio_vs_bare"] = out["ours"]["steps_per_s"] / out["brax_bare"]["steps_per_s"]
     return out
 
 
