@@ -124,10 +124,9 @@ def main(argv=None):
     p.add_argument("--json", default=None)
     p.add_argument("--quiet", action="store_true", help="no progress bar for our training runs")
     args = p.parse_args(argv)
-    for flag in args.extra.split():
-        own = OWN_FLAGS.get(flag.split("=")[0])
-        if own:
-            p.error(f"{flag.split('=')[0]} in --extra would be overridden: use {own}")
+    for flag in (f.split("=")[0] for f in args.extra.split()):
+        if flag in OWN_FLAGS:
+            p.error(f"{flag} in --extra would be overridden: use {OWN_FLAGS[flag]}")
     parts = args.parts.split(",")
     results = {"device": jax.devices()[0].device_kind, "date": time.strftime("%Y-%m-%d"),
                "args": vars(args)}

@@ -271,9 +271,6 @@ def _validate(run: RunConfig, algo_cfg, env, env_params) -> None:
         raise ConfigError(f"{run.env} has a {space.shape}-shaped action space; only vectors work")
     obs_space = env.observation_space if getattr(env, "is_batch_env", False) else \
         env.observation_space(env_params)
-    if getattr(algo_cfg, "stacked_forward", False) and getattr(algo_cfg, "fused_forward", False):
-        raise ConfigError("--stacked-forward and --fused-forward are two ways of batching the "
-                          "same forward passes; choose one")
     if getattr(algo_cfg, "stacked_forward", False) and len(obs_space.shape) == 3:
         raise ConfigError("--stacked-forward works with MLP nets only; image observations use "
                           "the Nature CNN")

@@ -154,7 +154,7 @@ def test_dqn_loss_in_stacked_or_fused_forward_passes_equals_separate_passes(doub
 
     want, want_grad = jax.value_and_grad(by_hand)(params)
     q_t = net.apply(target, batch["next_obs"])  # fused: the target's pass, made before the loss
-    for stacked, fused in ((False, False), (True, False), (False, True)):
+    for stacked, fused in ((False, False), (True, False), (False, True), (True, True)):
         f = lambda p: dqn_loss(net, p, target, batch, hp, double, "mse", stacked,  # noqa: E731
                                q_t=q_t if fused else None)[0]
         got, grad = jax.value_and_grad(f)(params)

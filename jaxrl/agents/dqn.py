@@ -76,19 +76,24 @@ def q_values(q_net, params, target_params, obs, next_obs, double: bool, stacked:
     stacked: one forward pass over the parameter sets stacked on a new axis (vmap), so each
     layer is one batched matmul instead of two or three: fewer, larger kernels per TD step,
     which is what bounds a small learner on a GPU. Only Q(obs) carries a gradient.
-    q_t: Q_target(next_obs), computed before the TD steps (`fused_forward`).
+    q_t: Q_target(next_obs), computed before the TD steps (`fused_forward`); the passes left
+    (Q(obs), and Q(next_obs) for double targets) are made either way.
     """
     frozen = jax.lax.stop_gradient
-    if q_t is not None:
-        q_online = frozen(q_net.apply(params, next_obs)) if double else None
-        return q_net.apply(params, obs), frozen(q_t), q_online
-    nets = [params, frozen(target_params)] + ([frozen(params)] if double else [])
-    inputs = [obs, next_obs] + ([next_obs] if double else [])
+    nets, inputs = [params], [obs]
+    if q_t is None:
+        nets, inputs = nets + [frozen(target_params)], inputs + [next_obs]
+    if double:
+        nets, inputs = nets + [frozen(params)], inputs + [next_obs]
     if not stacked:
         q = [q_net.apply(p, x) for p, x in zip(nets, inputs)]
     else:
-        q = jax.vmap(q_net.apply)(jax.tree.map(lambda *p: jnp.stack(p), *nets), jnp.stack(inputs))
-    return q[0], q[1], q[2] if double else None
+        q = list(jax.vmap(q_net.apply)(jax.tree.map(lambda *p: jnp.stack(p), *nets),
+                                       jnp.stack(inputs)))
+    q_tm1, rest = q[0], q[1:]
+    if q_t is None:
+        q_t, rest = rest[0], rest[1:]
+    return q_tm1, frozen(q_t), rest[0] if double else None
 
 
 def dqn_loss(q_net, params, target_params, batch, hp, double: bool, kind: str,
