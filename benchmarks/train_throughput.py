@@ -41,6 +41,10 @@ REJAX_DQN = dict(
     num_envs=10, buffer_size=50_000, learning_starts=5_000, batch_size=100, gradient_steps=5,
     tau=0.02, lr=1e-3, dueling=True, double=True, activation="silu", eps_end=0.05,
     exploration_fraction=0.5, max_grad_norm=10.0, hidden=(64, 64), total_steps=100_000)
+REJAX_TD3 = dict(
+    num_envs=1, buffer_size=10_000, learning_starts=1_000, batch_size=100, tau=0.05,
+    actor_lr=1e-3, critic_lr=1e-3, exploration_noise=0.3, activation="silu",
+    hidden=(64, 64), max_grad_norm=100.0, total_steps=10_000)
 CASES = [
     ("ppo", "ppo", "CartPole-v1", None, "ppo"),
     ("a2c", "a2c", "CartPole-v1", None, "ppo"),
@@ -52,11 +56,18 @@ CASES = [
     # passes per TD step instead of 3, the same arithmetic.
     ("dqn fused at rejax's config", "dqn", "CartPole-v1",
      dict(REJAX_DQN, fused_forward=True), "dqn"),
+    # The same with the 5 TD steps written out (no inner loop) and 4 updates per iteration of
+    # the chunk's loop: the same arithmetic in fewer loop iterations (kernel launches on a GPU).
+    ("dqn unrolled at rejax's config", "dqn", "CartPole-v1",
+     dict(REJAX_DQN, unroll_gradient_steps=True, scan_unroll=4), "dqn"),
+    # Our own config for rejax's return: 4x the envs and 4x the budget for the same 10,000
+    # updates of 5 TD steps, so a quarter of the learner's work per env step.
+    ("dqn 40 envs", "dqn", "CartPole-v1",
+     dict(REJAX_DQN, num_envs=40, total_steps=400_000, learning_starts=20_000), "dqn"),
     ("dqn preset", "dqn", "CartPole-v1", None, "dqn"),
-    ("ddpg at rejax's td3 config", "ddpg", "Pendulum-v1", dict(
-        num_envs=1, buffer_size=10_000, learning_starts=1_000, batch_size=100, tau=0.05,
-        actor_lr=1e-3, critic_lr=1e-3, exploration_noise=0.3, activation="silu",
-        hidden=(64, 64), max_grad_norm=100.0, total_steps=10_000), "td3"),
+    ("ddpg at rejax's td3 config", "ddpg", "Pendulum-v1", REJAX_TD3, "td3"),
+    ("ddpg unrolled at rejax's td3 config", "ddpg", "Pendulum-v1",
+     dict(REJAX_TD3, scan_unroll=4), "td3"),
     ("ddpg preset", "ddpg", "Pendulum-v1", None, "td3"),
     # Four times the preset's envs for the same 5,000 updates: the learner's work per env step
     # falls 4x. CPU, 8 seeds: greedy -169.9 (worst -283) against the preset's -229.1 (-482). Not

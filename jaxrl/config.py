@@ -162,6 +162,7 @@ class RunConfig:
     total_steps: int | None = None  # per seed; None = the preset's
     seed: int = 0
     chunk_updates: int = 0  # updates per jitted chunk; 0 = about 20 chunks per run
+    scan_unroll: int = 1  # updates per iteration of the chunk's loop (lax.scan's unroll)
     eval_episodes: int = 32
     checkpoint_every: int = 5  # chunks between checkpoints (and always after the last chunk)
     keep_checkpoints: int = 3
@@ -261,6 +262,8 @@ def _validate(run: RunConfig, algo_cfg, env, env_params) -> None:
                           f"split evenly over {n_devices} devices")
     if not run.time_limit >= 0:
         raise ConfigError(f"--time-limit must be >= 0 seconds (0: none), got {run.time_limit}")
+    if run.scan_unroll < 1:
+        raise ConfigError(f"--scan-unroll must be >= 1, got {run.scan_unroll}")
     for name in ("chunk_updates", "checkpoint_every"):
         if getattr(run, name) < 0:
             raise ConfigError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(run, name)}")

@@ -89,15 +89,18 @@ class Trainer:
 
 
 def make_train(algo: Algorithm, num_seeds: int = 1, updates_per_chunk: int = 10,
-               state_sharding=None) -> Trainer:
+               state_sharding=None, unroll: int = 1) -> Trainer:
     """Jitted init and chunk functions for `num_seeds` independent runs in one program.
 
     `state_sharding` (a pytree of shardings for the states, `jaxrl.sharding.state_shardings`)
-    pins the chunk's input and output states to it; XLA partitions the program over the mesh."""
+    pins the chunk's input and output states to it; XLA partitions the program over the mesh.
+    `unroll` updates run per iteration of the chunk's loop (`lax.scan`'s unroll): the same
+    arithmetic in fewer loop iterations, for a longer compile."""
     counter = [0]
 
     def chunk_one(state):
-        state, stacked = jax.lax.scan(lambda s, _: algo.update(s), state, None, updates_per_chunk)
+        state, stacked = jax.lax.scan(lambda s, _: algo.update(s), state, None, updates_per_chunk,
+                                     unroll=min(unroll, updates_per_chunk))
         return state, reduce_metrics(stacked)
 
     if algo.vmap_seeds:

@@ -42,6 +42,9 @@ RUN_FLAGS = {
     "total_steps": (int, "env steps per seed (default: the tuned preset for algo x env)"),
     "seed": (int, "base random seed; seed i of a run uses fold_in(seed, i)"),
     "chunk_updates": (int, "updates per jitted chunk between host logging (0: ~20 chunks)"),
+    "scan_unroll": (int, "updates per iteration of the chunk's loop: > 1 unrolls lax.scan, "
+                         "fewer loop iterations (and kernel launches on a GPU) for a longer "
+                         "compile"),
     "eval_episodes": (int, "greedy evaluation episodes per seed at the end"),
     "checkpoint_every": (int, "chunks between checkpoints of the full training state "
                               "(one is always written after the last chunk; 0: only then)"),
@@ -303,7 +306,7 @@ def setup(run: RunConfig, algo_cfg):
     )
     hp, members = loop.sweep_hparams(algo_cfg, run.sweep, run.num_seeds)
     num_runs = len(members) * run.num_seeds
-    trainer = loop.make_train(algo, num_runs, updates_per_chunk)
+    trainer = loop.make_train(algo, num_runs, updates_per_chunk, unroll=run.scan_unroll)
     return types.SimpleNamespace(env=env, env_params=env_params, algo=algo, trainer=trainer, hp=hp,
                                  members=members, num_runs=num_runs, num_chunks=num_chunks,
                                  updates_per_chunk=updates_per_chunk)
@@ -392,7 +395,8 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
         shardings = sharding.state_shardings(states, mesh, num_runs,
                                              getattr(algo_cfg, "num_envs", None))
         states = sharding.shard(states, shardings)
-        trainer = loop.make_train(algo, num_runs, updates_per_chunk, state_sharding=shardings)
+        trainer = loop.make_train(algo, num_runs, updates_per_chunk, state_sharding=shardings,
+                                     unroll=run.scan_unroll)
     if ckpt_dir and main_process:  # before any compute: a full disk is a clear error
         checkpoint.check_space(ckpt_dir, states, run.keep_checkpoints)
     kept = None

@@ -52,6 +52,23 @@ def test_vmapped_seed_equals_a_single_run():
         np.testing.assert_allclose(a[2], b[0], rtol=1e-5, atol=1e-6)
 
 
+def test_an_unrolled_chunk_computes_what_the_rolled_one_does():
+    """`unroll` (2 updates an iteration of the chunk's loop, 5 a chunk: a remainder too) changes
+    the program, not the arithmetic: the same parameters and losses after 2 chunks."""
+    env, params = envs.make("CartPole-v1")
+    algo = a2c.make(env, params, a2c.A2CConfig(num_envs=4, rollout_len=8))
+    runs = []
+    for unroll in (1, 2):
+        trainer = loop.make_train(algo, 2, 5, unroll=unroll)
+        states, history = loop.run(trainer, trainer.init(jax.random.key(3)), num_chunks=2)
+        runs.append((states.params, np.array([h.metrics["loss"] for h in history])))
+    (p_rolled, loss_rolled), (p_unrolled, loss_unrolled) = runs
+    assert not np.allclose(loss_rolled[0], loss_rolled[1])  # it learned between the chunks
+    np.testing.assert_allclose(loss_unrolled, loss_rolled, rtol=1e-5, atol=1e-7)
+    jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6),
+                 p_unrolled, p_rolled)
+
+
 def test_metrics_are_reduced_per_chunk():
     stacked = {
         "loss": jnp.array([1.0, 3.0]),

@@ -163,26 +163,30 @@ def test_dqn_loss_in_stacked_or_fused_forward_passes_equals_separate_passes(doub
                      grad, want_grad)
 
 
-def test_dqn_updates_with_fused_forward_passes_equal_the_plain_ones():
+def test_dqn_updates_fused_or_unrolled_equal_the_plain_ones():
     """`fused_forward` batches the same Q-values into fewer passes (the target's for all TD
-    steps of an update at once): 30 updates of 3 TD steps, past learning_starts, give the same
-    parameters and losses as the plain updates."""
+    steps of an update at once) and `unroll_gradient_steps` writes the TD steps out without a
+    loop: 30 updates of 3 TD steps, past learning_starts, give the same parameters and losses
+    as the plain updates, up to float rounding (XLA fuses each program differently; over
+    10,000s of updates the runs drift apart, as any rounding change makes them)."""
     import envs
     from jaxrl.agents import dqn
 
     env, env_params = envs.make("CartPole-v1")
 
-    def run(fused):
+    def run(fused, unrolled=False):
         cfg = dqn.DQNConfig(num_envs=4, learning_starts=32, batch_size=16, gradient_steps=3,
-                            hidden=(16, 16), tau=0.5, fused_forward=fused)
+                            hidden=(16, 16), tau=0.5, fused_forward=fused,
+                            unroll_gradient_steps=unrolled)
         algo = dqn.make(env, env_params, cfg, total_steps=1_000)
         state = algo.init(jax.random.key(0))
         state, metrics = jax.lax.scan(lambda s, _: algo.update(s), state, None, 30)
         return state.params, metrics["loss"]
 
-    (p_fused, loss_fused), (p_plain, loss_plain) = jax.jit(run, static_argnums=0)(True), \
-        jax.jit(run, static_argnums=0)(False)
+    run = jax.jit(run, static_argnums=(0, 1))
+    p_plain, loss_plain = run(False)
     assert float(jnp.sum(loss_plain > 0)) >= 20  # most updates learned
-    np.testing.assert_allclose(loss_fused, loss_plain, rtol=1e-4, atol=1e-6)
-    jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5),
-                 p_fused, p_plain)
+    for p_other, loss_other in (run(True), run(False, True)):
+        np.testing.assert_allclose(loss_other, loss_plain, rtol=1e-4, atol=1e-6)
+        jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5),
+                     p_other, p_plain)

@@ -55,6 +55,9 @@ class DDPGConfig:
     max_grad_norm: float = field(10.0, "global gradient-norm clip")
     normalize_obs: bool = field(False, "standardise observations by running statistics (kept "
                                 "in the state; the replay keeps raw observations)")
+    unroll_gradient_steps: bool = field(False, "the gradient steps of an update as straight-line "
+                                               "code, no inner loop: the same arithmetic up to "
+                                               "float rounding, a longer compile")
     # TD3's three changes (Fujimoto et al. 2018; jaxrl/agents/td3.py turns them on):
     twin_critics: bool = field(False, "two critics; targets take their minimum (TD3)")
     policy_delay: int = field(1, "critic steps per actor and target update (TD3: 2)")
@@ -236,7 +239,8 @@ def make(env, env_params, config: DDPGConfig = DDPGConfig(), total_steps: int | 
         def train(state):
             steps = state.updates * config.gradient_steps + jnp.arange(config.gradient_steps)
             state, m = jax.lax.scan(
-                learn, state, (jax.random.split(k_learn, config.gradient_steps), steps))
+                learn, state, (jax.random.split(k_learn, config.gradient_steps), steps),
+                unroll=config.unroll_gradient_steps)
             return state, jax.tree.map(jnp.mean, m)
 
         def skip(state):

@@ -50,6 +50,10 @@ class DQNConfig:
     fused_forward: bool = field(False, "the target net's Q-values of all gradient steps of an "
                                        "update in one pass before them (exact: the target is "
                                        "fixed within an update): fewer, larger kernels")
+    unroll_gradient_steps: bool = field(False, "the TD steps of an update as straight-line code, "
+                                               "no inner loop: the same arithmetic up to float "
+                                               "rounding (XLA fuses it differently), a longer "
+                                               "compile")
 
 
 @struct.dataclass
@@ -186,7 +190,8 @@ def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | No
             batches = jax.vmap(lambda k: replay.sample(buffer, k, config.batch_size))(keys)
             q_t = target_q_values(state.target_params, batches["next_obs"])
             (params, opt_state, _, _), metrics = jax.lax.scan(
-                learn, (params, opt_state, state.target_params, state.hp), (batches, q_t))
+                learn, (params, opt_state, state.target_params, state.hp), (batches, q_t),
+                unroll=config.unroll_gradient_steps)
             return (params, opt_state), jax.tree.map(jnp.mean, metrics)
 
         def skip(operands):
