@@ -60,10 +60,13 @@ CASES = [
     # the chunk's loop: the same arithmetic in fewer loop iterations (kernel launches on a GPU).
     ("dqn unrolled at rejax's config", "dqn", "CartPole-v1",
      dict(REJAX_DQN, unroll_gradient_steps=True, scan_unroll=4), "dqn"),
-    # Our own config for rejax's return: 4x the envs and 4x the budget for the same 10,000
-    # updates of 5 TD steps, so a quarter of the learner's work per env step.
+    # Our own config for rejax's return: 4x the envs, budget, buffer and warm-up for the same
+    # 10,000 updates of 5 TD steps, so a quarter of the learner's work per env step. CPU, 8
+    # seeds, 128 greedy episodes each: 443.2 (worst 178.3) at 4.2x the steps/s of ours at
+    # rejax's config, 415.2 (152.0); with the 50k buffer, 417.7 (134.8).
     ("dqn 40 envs", "dqn", "CartPole-v1",
-     dict(REJAX_DQN, num_envs=40, total_steps=400_000, learning_starts=20_000), "dqn"),
+     dict(REJAX_DQN, num_envs=40, total_steps=400_000, buffer_size=200_000,
+          learning_starts=20_000), "dqn"),
     ("dqn preset", "dqn", "CartPole-v1", None, "dqn"),
     ("ddpg at rejax's td3 config", "ddpg", "Pendulum-v1", REJAX_TD3, "td3"),
     ("ddpg unrolled at rejax's td3 config", "ddpg", "Pendulum-v1",
