@@ -150,6 +150,8 @@ def main(argv=None):
     p.add_argument("--min-log2", type=int, default=8)
     p.add_argument("--max-log2", type=int, default=20)
     p.add_argument("--steps", type=int, default=1000, help="scan length per measurement")
+    p.add_argument("--max-work-log2", type=int, default=26,
+                   help="a scan is cut to at most 2^N env steps (envs x steps) per call")
     p.add_argument("--gym-steps", type=int, default=20000, help="gymnasium steps per measurement")
     p.add_argument("--json", default=None)
     p.add_argument("--plot", default=None, help="write steps/s against batch size as this PNG")
@@ -168,7 +170,7 @@ def main(argv=None):
         gymv = bench_gymnasium(env_id, args.gym_steps, vector_envs=cores) if cores > 1 else None
         for log2 in range(args.min_log2, args.max_log2 + 1):
             n = 2**log2
-            steps = max(10, min(args.steps, (2**26) // n))  # keep the work per call bounded
+            steps = max(10, min(args.steps, (2**args.max_work_log2) // n))  # bounded work per call
             ours, peer = bench_against_gymnax(env_id, n, steps)
             row = {"env": env_id, "num_envs": n, "scan_steps": steps, "ours": ours,
                    "gymnax": peer, "gymnasium_single": gym1, "gymnasium_vector": gymv}
