@@ -52,7 +52,14 @@ def test_reset_distribution_over_4096_keys(env_id):
             assert abs(x.std() - width / np.sqrt(12)) < 0.05 * width, field
 
 
-@pytest.mark.parametrize("env_id", ALL)
+# A continuous lander's params and physics are its discrete twin's (only the action mapping
+# differs, and that takes no params): vmapping them over params is checked once per twin, which
+# saves two lander compiles (~60 s) of the CPU budget.
+PARAM_BATCH_ENVS = [e for e in ALL if e not in ("LunarLanderContinuous-v3",
+                                                "MarsLanderContinuous-v0")]
+
+
+@pytest.mark.parametrize("env_id", PARAM_BATCH_ENVS)
 def test_vmap_over_a_batch_of_params(env_id):
     env, params = envs.make(env_id)
     n = 8

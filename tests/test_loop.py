@@ -27,14 +27,24 @@ def test_eight_seeds_train_in_one_compiled_program():
     assert not np.allclose(w[0], w[1])
 
 
-def test_same_seed_gives_identical_parameters():
+def test_same_seed_gives_identical_parameters_rolled_or_unrolled():
+    """Two runs from one seed end with identical parameters. A third runs 2 updates per
+    iteration of the chunk's loop (`unroll`, 5 updates a chunk: a remainder too): a different
+    program with the same arithmetic, so the same parameters up to float rounding."""
+    env, params = envs.make("CartPole-v1")
+    algo = a2c.make(env, params, a2c.A2CConfig(num_envs=4, rollout_len=8))
+    rolled, unrolled = loop.make_train(algo, 2, 5), loop.make_train(algo, 2, 5, unroll=2)
     finals = []
-    for _ in range(2):
-        trainer = _trainer(2)
-        states, _ = loop.run(trainer, trainer.init(jax.random.key(42)), num_chunks=2)
-        finals.append(jax.tree.map(np.asarray, states.params))
-    for a, b in zip(jax.tree.leaves(finals[0]), jax.tree.leaves(finals[1]), strict=True):
-        np.testing.assert_array_equal(a, b)
+    for trainer in (rolled, rolled, unrolled):
+        states = trainer.init(jax.random.key(42))
+        start = jax.tree.map(np.asarray, states.params)  # before the chunks donate them
+        states, history = loop.run(trainer, states, num_chunks=2)
+        finals.append(jax.tree.map(np.asarray, (states.params, history[-1].metrics["loss"])))
+    first = lambda p: p["policy"]["params"]["MLP_0"]["Dense_0"]["kernel"]  # noqa: E731
+    assert not np.allclose(first(finals[0][0]), first(start), atol=1e-4)  # it learned
+    jax.tree.map(np.testing.assert_array_equal, finals[0], finals[1])
+    jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6),
+                 finals[0], finals[2])
 
 
 def test_vmapped_seed_equals_a_single_run():
@@ -50,23 +60,6 @@ def test_vmapped_seed_equals_a_single_run():
     s1, _ = loop.run(one, s1, num_chunks=2)
     for a, b in zip(jax.tree.leaves(states_many.params), jax.tree.leaves(s1.params), strict=True):
         np.testing.assert_allclose(a[2], b[0], rtol=1e-5, atol=1e-6)
-
-
-def test_an_unrolled_chunk_computes_what_the_rolled_one_does():
-    """`unroll` (2 updates an iteration of the chunk's loop, 5 a chunk: a remainder too) changes
-    the program, not the arithmetic: the same parameters and losses after 2 chunks."""
-    env, params = envs.make("CartPole-v1")
-    algo = a2c.make(env, params, a2c.A2CConfig(num_envs=4, rollout_len=8))
-    runs = []
-    for unroll in (1, 2):
-        trainer = loop.make_train(algo, 2, 5, unroll=unroll)
-        states, history = loop.run(trainer, trainer.init(jax.random.key(3)), num_chunks=2)
-        runs.append((states.params, np.array([h.metrics["loss"] for h in history])))
-    (p_rolled, loss_rolled), (p_unrolled, loss_unrolled) = runs
-    assert not np.allclose(loss_rolled[0], loss_rolled[1])  # it learned between the chunks
-    np.testing.assert_allclose(loss_unrolled, loss_rolled, rtol=1e-5, atol=1e-7)
-    jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6),
-                 p_unrolled, p_rolled)
 
 
 def test_metrics_are_reduced_per_chunk():
