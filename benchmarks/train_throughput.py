@@ -69,6 +69,8 @@ CASES = [
           learning_starts=20_000), "dqn"),
     ("dqn preset", "dqn", "CartPole-v1", None, "dqn"),
     ("ddpg at rejax's td3 config", "ddpg", "Pendulum-v1", REJAX_TD3, "td3"),
+    # 4 updates per iteration of the chunk's loop (one gradient step an update: nothing to
+    # unroll inside it).
     ("ddpg unrolled at rejax's td3 config", "ddpg", "Pendulum-v1",
      dict(REJAX_TD3, scan_unroll=4), "td3"),
     ("ddpg preset", "ddpg", "Pendulum-v1", None, "td3"),

@@ -396,7 +396,7 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
                                              getattr(algo_cfg, "num_envs", None))
         states = sharding.shard(states, shardings)
         trainer = loop.make_train(algo, num_runs, updates_per_chunk, state_sharding=shardings,
-                                     unroll=run.scan_unroll)
+                                  unroll=run.scan_unroll)
     if ckpt_dir and main_process:  # before any compute: a full disk is a clear error
         checkpoint.check_space(ckpt_dir, states, run.keep_checkpoints)
     kept = None

@@ -10,10 +10,10 @@ from jaxrl.agents import a2c, reinforce
 from jaxrl.rollout import Transition
 
 
-def _trainer(num_seeds, updates_per_chunk=5):
+def _trainer(num_seeds, updates_per_chunk=5, unroll=1):
     env, params = envs.make("CartPole-v1")
     algo = a2c.make(env, params, a2c.A2CConfig(num_envs=4, rollout_len=8))
-    return loop.make_train(algo, num_seeds, updates_per_chunk)
+    return loop.make_train(algo, num_seeds, updates_per_chunk, unroll=unroll)
 
 
 def test_eight_seeds_train_in_one_compiled_program():
@@ -31,9 +31,7 @@ def test_same_seed_gives_identical_parameters_rolled_or_unrolled():
     """Two runs from one seed end with identical parameters. A third runs 2 updates per
     iteration of the chunk's loop (`unroll`, 5 updates a chunk: a remainder too): a different
     program with the same arithmetic, so the same parameters up to float rounding."""
-    env, params = envs.make("CartPole-v1")
-    algo = a2c.make(env, params, a2c.A2CConfig(num_envs=4, rollout_len=8))
-    rolled, unrolled = loop.make_train(algo, 2, 5), loop.make_train(algo, 2, 5, unroll=2)
+    rolled, unrolled = _trainer(2), _trainer(2, unroll=2)
     finals = []
     for trainer in (rolled, rolled, unrolled):
         states = trainer.init(jax.random.key(42))
