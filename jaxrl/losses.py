@@ -46,6 +46,28 @@ def gae_advantages(reward_t, value_tm1, value_t, discount_t, continue_t, lam):
     return adv, adv + value_tm1
 
 
+def n_step_return(reward, terminated, done, gamma):
+    """n-step TD targets' parts from n consecutive transitions of one env, time-major [n, ...].
+
+    The sum runs until the first transition whose episode ended (`done`: terminated or
+    truncated) or the n-th, index k:
+        return   = sum_{j <= k} gamma^j r_j
+        discount = gamma^(k+1) * (1 - terminated_k)
+    so the target is `return + discount * Q(next_obs_k)`: a truncated episode bootstraps from
+    its final observation, a terminated one does not. Returns (return, discount, k).
+    """
+    n = reward.shape[0]
+    powers = gamma ** jnp.arange(n, dtype=reward.dtype).reshape((n,) + (1,) * (reward.ndim - 1))
+    done = done.astype(reward.dtype)
+    # alive_j = 1 while no earlier transition of the window ended the episode
+    alive = jnp.cumprod(jnp.concatenate([jnp.ones_like(done[:1]), 1.0 - done[:-1]]), axis=0)
+    ret = jnp.sum(powers * alive * reward, axis=0)
+    last = jnp.sum(alive, axis=0).astype(jnp.int32) - 1
+    term = jnp.take_along_axis(terminated.astype(reward.dtype), last[None], axis=0)[0]
+    discount = gamma ** (last + 1).astype(reward.dtype) * (1.0 - term)
+    return ret, discount, last
+
+
 def masked_mean(x, mask=None):
     if mask is None:
         return jnp.mean(x)

@@ -52,18 +52,47 @@ def sample(state: ReplayState, key, batch_size: int):
     return jax.tree.map(lambda buf: buf[idx], state.data)
 
 
-def transition_item(obs, action, masked: bool = False):
+def sample_sequences(state: ReplayState, key, batch_size: int, length: int, stride: int):
+    """`batch_size` runs of `length` consecutive transitions of one env each: items [B, length].
+
+    For a buffer fed `stride` items per `add` (one per env) whose capacity is a multiple of
+    `stride`, an env's next transition sits `stride` slots after its last one. Starts are drawn
+    uniformly from the filled slots that have `length - 1` later transitions of their env in the
+    buffer, so a run never reads an empty or an overwritten slot.
+    """
+    capacity = state.capacity
+    if capacity % stride:
+        raise ValueError(f"sequences need a capacity that is a multiple of the stride "
+                         f"({capacity} % {stride} != 0)")
+    starts = jnp.maximum(state.size - (length - 1) * stride, 1)
+    oldest = (state.pos - state.size) % capacity
+    first = (oldest + jax.random.randint(key, (batch_size,), 0, starts)) % capacity
+    idx = (first[:, None] + stride * jnp.arange(length)[None, :]) % capacity
+    return jax.tree.map(lambda buf: buf[idx], state.data)
+
+
+def transition_item(obs, action, masked: bool = False, done: bool = False):
     """The example item of a transition buffer (one transition, no batch axis). Observations
-    keep their dtype (Atari frames stay uint8). `masked` adds a 0/1 "mask" (see `transitions`)."""
+    keep their dtype (Atari frames stay uint8). `masked` adds a 0/1 "mask" (see `transitions`);
+    `done` a 0/1 "done" (terminated or truncated), which n-step returns stop at."""
     item = {"obs": obs, "action": action, "reward": jnp.float32(0.0),
             "terminated": jnp.float32(0.0), "next_obs": obs}
-    return {**item, "mask": jnp.float32(0.0)} if masked else item
+    if masked:
+        item["mask"] = jnp.float32(0.0)
+    if done:
+        item["done"] = jnp.float32(0.0)
+    return item
 
 
-def transitions(traj, masked: bool = False):
+def transitions(traj, masked: bool = False, done: bool = False):
     """The items of a one-step `rollout` Transition [1, N, ...]: N transitions to `add`.
     `masked`: keep `traj.valid` as "mask", which the losses use as a weight (an env's reset
-    step, such as ale-py's after game over, is stored but weighs nothing)."""
+    step, such as ale-py's after game over, is stored but weighs nothing). `done`: keep
+    terminated-or-truncated as "done" (for n-step returns)."""
     items = {"obs": traj.obs[0], "action": traj.action[0], "reward": traj.reward[0],
              "terminated": traj.terminated[0].astype(jnp.float32), "next_obs": traj.next_obs[0]}
-    return {**items, "mask": traj.valid[0].astype(jnp.float32)} if masked else items
+    if masked:
+        items["mask"] = traj.valid[0].astype(jnp.float32)
+    if done:
+        items["done"] = (traj.terminated[0] | traj.truncated[0]).astype(jnp.float32)
+    return items

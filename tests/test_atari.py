@@ -126,15 +126,14 @@ def test_masked_td_loss_ignores_reset_steps():
     obs = jnp.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])
     params = net.init(jax.random.key(0), obs[0])
     batch = {"obs": obs, "action": jnp.array([0, 1, 0]), "reward": jnp.array([1.0, 0.0, 5.0]),
-             "terminated": jnp.array([1.0, 1.0, 1.0]), "next_obs": obs}
+             "terminated": jnp.array([1.0, 1.0, 1.0]), "discount": jnp.zeros(3), "next_obs": obs}
     q = net.apply(params, obs)
     # Terminal targets are the rewards: errors r - Q(s, a); MSE is half the squared error.
     err = np.array([1.0 - q[0, 0], 0.0 - q[1, 1], 5.0 - q[2, 0]])
-    hp = {"gamma": jnp.float32(0.99)}
     masked = {**batch, "mask": jnp.array([1.0, 1.0, 0.0])}
-    loss, _ = dqn_loss(net, params, params, masked, hp, False, "mse")
+    loss, _ = dqn_loss(net, params, params, masked, False, "mse")
     np.testing.assert_allclose(loss, 0.5 * (err[0] ** 2 + err[1] ** 2) / 2, rtol=1e-5)
-    loss, _ = dqn_loss(net, params, params, batch, hp, False, "mse")
+    loss, _ = dqn_loss(net, params, params, batch, False, "mse")
     np.testing.assert_allclose(loss, 0.5 * np.mean(err ** 2), rtol=1e-5)
 
 

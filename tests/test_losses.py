@@ -94,6 +94,25 @@ def test_q_learning_targets_by_hand(jit):
     np.testing.assert_allclose(err, [1.5])
 
 
+@JIT
+def test_n_step_return_by_hand(jit):
+    # Three transitions (time-major) of four envs, gamma 0.5. Columns: the episode goes on;
+    # truncated at step 1; terminated at step 0; terminated at step 2.
+    r = jnp.array([[1.0, 1.0, 1.0, 1.0], [2.0, 2.0, 2.0, 2.0], [4.0, 4.0, 4.0, 4.0]])
+    term = jnp.array([[0, 0, 1, 0], [0, 0, 0, 0], [0, 0, 0, 1]])
+    done = jnp.array([[0, 0, 1, 0], [0, 1, 0, 0], [0, 0, 0, 1]])
+    ret, disc, last = maybe_jit(losses.n_step_return, jit)(r, term, done, jnp.float32(0.5))
+    # 1 + 0.5*2 + 0.25*4 = 3 (bootstrap gamma^3); 1 + 0.5*2 = 2 (truncated: bootstrap gamma^2
+    # from its final obs); 1 (terminated: no bootstrap); 3 (terminated at the last step).
+    np.testing.assert_allclose(ret, [3.0, 2.0, 1.0, 3.0], rtol=1e-6)
+    np.testing.assert_allclose(disc, [0.125, 0.25, 0.0, 0.0], rtol=1e-6)
+    np.testing.assert_array_equal(last, [2, 1, 0, 2])
+    # n = 1 is the one-step target's discount.
+    ret1, disc1, _ = losses.n_step_return(r[:1], term[:1], done[:1], 0.5)
+    np.testing.assert_allclose(ret1, r[0])
+    np.testing.assert_allclose(disc1, 0.5 * (1 - term[0]))
+
+
 def test_huber_by_hand():
     x = jnp.array([0.5, -2.0, 3.0])
     np.testing.assert_allclose(losses.huber(x, 1.0), [0.125, 1.5, 2.5])
@@ -142,7 +161,7 @@ def test_dqn_loss_in_stacked_or_fused_forward_passes_equals_separate_passes(doub
              "action": jax.random.randint(k[4], (5,), 0, 3),
              "reward": jax.random.normal(k[5], (5,)),
              "terminated": jnp.array([0.0, 1.0, 0.0, 0.0, 1.0])}
-    hp = {"gamma": 0.9}
+    batch["discount"] = 0.9 * (1 - batch["terminated"])
 
     def by_hand(p):  # the textbook loss, each net applied on its own
         q, q_next = net.apply(p, batch["obs"]), net.apply(target, batch["next_obs"])
@@ -155,7 +174,7 @@ def test_dqn_loss_in_stacked_or_fused_forward_passes_equals_separate_passes(doub
     want, want_grad = jax.value_and_grad(by_hand)(params)
     q_t = net.apply(target, batch["next_obs"])  # fused: the target's pass, made before the loss
     for stacked, fused in ((False, False), (True, False), (False, True), (True, True)):
-        f = lambda p: dqn_loss(net, p, target, batch, hp, double, "mse", stacked,  # noqa: E731
+        f = lambda p: dqn_loss(net, p, target, batch, double, "mse", stacked,  # noqa: E731
                                q_t=q_t if fused else None)[0]
         got, grad = jax.value_and_grad(f)(params)
         np.testing.assert_allclose(got, want, rtol=1e-6)
@@ -190,3 +209,50 @@ def test_dqn_updates_fused_or_unrolled_equal_the_plain_ones():
         np.testing.assert_allclose(loss_other, loss_plain, rtol=1e-4, atol=1e-6)
         jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5),
                      p_other, p_plain)
+
+
+@pytest.mark.parametrize("algo_name,env_id", [("dqn", "CartPole-v1"), ("ddpg", "Pendulum-v1")])
+def test_n_step_minibatches_of_a_real_buffer_match_a_python_loop(algo_name, env_id):
+    """An agent's n-step minibatch, against the same sums written as a loop over its buffer:
+    3 steps, episodes cut at 7 (Pendulum) or 15 (CartPole) steps (truncation) and, for
+    CartPole, ended by its own termination, so that windows cross both kinds of end."""
+    import envs
+    from jaxrl.agents import ddpg, dqn
+    from jaxrl.agents.common import replay_batch
+
+    env, env_params = envs.make(env_id)
+    env_params = env_params.replace(max_steps_in_episode=7 if env_id == "Pendulum-v1" else 15)
+    n, num_envs, gamma = 3, 4, 0.9
+    mod = dqn if algo_name == "dqn" else ddpg
+    cfg_cls = mod.DQNConfig if algo_name == "dqn" else mod.DDPGConfig
+    cfg = cfg_cls(num_envs=num_envs, n_step=n, buffer_size=999, learning_starts=10_000,
+                  batch_size=16, hidden=(8,), gamma=gamma)
+    algo = mod.make(env, env_params, cfg, total_steps=1_000)
+    state = jax.lax.scan(lambda s, _: (algo.update(s)[0], None), algo.init(jax.random.key(0)),
+                         None, 40)[0]
+    buf = state.buffer
+    assert buf.capacity == 1000  # rounded up to a multiple of num_envs
+    batch = replay_batch(buf, jax.random.key(1), 512, n, num_envs, jnp.float32(gamma))
+    data = jax.tree.map(np.asarray, buf.data)
+    filled = int(buf.size)
+    seen = set()
+    for b in range(512):
+        slot = int(np.flatnonzero(np.all(data["obs"][:filled] == np.asarray(batch["obs"][b]),
+                                         axis=-1))[0])
+        assert slot + (n - 1) * num_envs < filled  # its env's next n-1 transitions are stored
+        ret, k = 0.0, 0
+        while True:
+            i = slot + k * num_envs
+            ret += gamma ** k * data["reward"][i]
+            if data["done"][i] or k == n - 1:
+                break
+            k += 1
+        want_disc = gamma ** (k + 1) * (1.0 - data["terminated"][i])
+        np.testing.assert_allclose(batch["reward"][b], ret, rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(batch["discount"][b], want_disc, rtol=1e-5)
+        np.testing.assert_array_equal(batch["next_obs"][b], data["next_obs"][i])
+        np.testing.assert_array_equal(batch["action"][b], data["action"][slot])
+        seen.add((k, bool(data["terminated"][i])))
+    # full windows, windows cut short by a truncation, and (CartPole) by a termination
+    assert {(2, False), (1, False), (0, False)} <= seen, seen
+    assert any(term for _, term in seen) == (env_id == "CartPole-v1"), seen

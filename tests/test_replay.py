@@ -1,8 +1,10 @@
-"""The circular replay buffer: wrap-around, sampling only filled slots, vmapping over seeds."""
+"""The circular replay buffer: wrap-around, sampling only filled slots, runs of one env's
+consecutive transitions, vmapping over seeds."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from jaxrl import replay
 
@@ -43,3 +45,16 @@ def test_buffer_vmaps_over_seeds():
     bufs = jax.vmap(replay.add)(bufs, items)
     np.testing.assert_array_equal(bufs.size, [2, 2, 2])
     np.testing.assert_array_equal(bufs.data["x"][:, :2], [[0, 1], [2, 3], [4, 5]])
+
+
+def test_sequences_follow_one_env_and_never_read_past_the_newest():
+    # 2 envs, capacity 6: four adds of (10 s + env) at steps s = 0..3 wrap around, so the buffer
+    # holds steps 1-3; runs of 2 can start at steps 1 and 2 only.
+    buf = replay.init({"x": jnp.float32(0)}, capacity=6)
+    for step in range(4):
+        buf = replay.add(buf, {"x": 10.0 * step + jnp.arange(2, dtype=jnp.float32)})
+    seq = np.asarray(replay.sample_sequences(buf, jax.random.key(0), 2000, 2, 2)["x"])
+    assert seq.shape == (2000, 2)
+    assert {tuple(r) for r in seq.tolist()} == {(10, 20), (11, 21), (20, 30), (21, 31)}
+    with pytest.raises(ValueError, match="multiple of the stride"):
+        replay.sample_sequences(replay.init({"x": jnp.float32(0)}, 5), jax.random.key(0), 4, 2, 2)

@@ -1,5 +1,6 @@
 """What the agents share: configs whose float fields are hyper-parameter leaves, the Algorithm
-record every agent returns, optimizers with a traced learning rate, and the actor-critic pair."""
+record every agent returns, optimizers with a traced learning rate, replay minibatches (one-step
+or n-step), and the actor-critic pair."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from jaxrl import losses, replay
 from jaxrl.networks import PolicyNet, ValueNet
 
 
@@ -84,6 +86,29 @@ def apply_gradients(tx, grads, opt_state, params, lr):
     updates, opt_state = tx.update(grads, opt_state, params)
     params = jax.tree.map(lambda p, u: p - lr * u, params, updates)
     return params, opt_state
+
+
+def replay_capacity(buffer_size: int, num_envs: int, n_step: int) -> int:
+    """The buffer's capacity: `buffer_size`, rounded up to a multiple of `num_envs` for n-step
+    returns (an env's consecutive transitions then sit `num_envs` slots apart)."""
+    return buffer_size if n_step == 1 else -(-buffer_size // num_envs) * num_envs
+
+
+def replay_batch(buffer, key, batch_size: int, n_step: int, num_envs: int, gamma) -> dict:
+    """A minibatch of transitions with its TD "discount": gamma * (1 - terminated) for one-step
+    transitions; for n-step ones the n-step return as "reward", the observation the target
+    bootstraps from as "next_obs", and gamma^k (1 - terminated) as "discount" (k transitions
+    summed, fewer than n where the episode ended: `losses.n_step_return`)."""
+    if n_step == 1:
+        batch = replay.sample(buffer, key, batch_size)
+        return {**batch, "discount": gamma * (1.0 - batch["terminated"])}
+    seq = replay.sample_sequences(buffer, key, batch_size, n_step, num_envs)  # leaves [B, n, ...]
+    time_major = lambda x: jnp.swapaxes(x, 0, 1)  # noqa: E731
+    ret, discount, last = losses.n_step_return(
+        time_major(seq["reward"]), time_major(seq["terminated"]), time_major(seq["done"]), gamma)
+    batch = jax.tree.map(lambda x: x[:, 0], seq)
+    rows = jnp.arange(batch_size)
+    return {**batch, "reward": ret, "discount": discount, "next_obs": seq["next_obs"][rows, last]}
 
 
 def obs_norm_init(obs_shape) -> dict:

@@ -5,7 +5,8 @@ Every update steps all `num_envs` envs once — uniformly random actions for the
 noise scaled to the action bounds — stores the transitions, and takes `gradient_steps` steps of
 critic (TD to r + gamma (1 - terminated) Q'(s', mu'(s'))) and actor (-Q(s, mu(s))) learning,
 each followed by Polyak updates of both targets. Deviations from the paper: no batch norm;
-Gaussian noise by default (OU optional); the final obs is used to bootstrap on truncation.
+Gaussian noise by default (OU optional); the final obs is used to bootstrap on truncation;
+`n_step` > 1 sums n rewards of one env before bootstrapping (stopping where its episode ended).
 With `normalize_obs`, actor and critic see observations standardised by running statistics
 (folded in from every rollout, kept in the state and in the policy params); the replay keeps the
 raw observations, standardised when sampled by the statistics of that moment (as Brax's SAC).
@@ -29,6 +30,8 @@ from jaxrl.agents.common import (
     obs_norm_apply,
     obs_norm_fold,
     obs_norm_init,
+    replay_batch,
+    replay_capacity,
 )
 from jaxrl.networks import DeterministicActor, QCritic
 from jaxrl.rollout import EnvCarry, episode_metrics, rollout, vec_env_for
@@ -49,6 +52,8 @@ class DDPGConfig:
     actor_lr: float = field(1e-3, "actor learning rate")
     critic_lr: float = field(1e-3, "critic learning rate")
     gamma: float = field(0.99, "discount factor")
+    n_step: int = field(1, "n-step TD targets: sum up to n rewards of one env, then bootstrap "
+                           "(the buffer rounds up to a multiple of num_envs)")
     tau: float = field(0.005, "Polyak coefficient of the target networks")
     exploration_noise: float = field(0.1, "noise std as a fraction of the half action range")
     ou_theta: float = field(0.15, "OU mean reversion (noise=ou)")
@@ -133,6 +138,13 @@ def make(env, env_params, config: DDPGConfig = DDPGConfig(), total_steps: int | 
     critics = Critics(QCritic(tuple(config.hidden), config.activation), config.twin_critics)
     if config.policy_delay < 1:
         raise ValueError(f"policy_delay must be at least 1, got {config.policy_delay}")
+    if config.n_step < 1:
+        raise ValueError(f"n_step must be at least 1, got {config.n_step}")
+    n_step = config.n_step > 1
+    capacity = replay_capacity(config.buffer_size, config.num_envs, config.n_step)
+    # An n-step minibatch needs n transitions of each env in the buffer.
+    learning_starts = (max(config.learning_starts, config.n_step * config.num_envs) if n_step
+                       else config.learning_starts)
 
     def tx(hp):
         return make_optimizer("adam", hp["max_grad_norm"])
@@ -160,10 +172,10 @@ def make(env, env_params, config: DDPGConfig = DDPGConfig(), total_steps: int | 
         obs, env_state = vec_env.reset(k_env)
         a_params = actor.init(k_a, obs[0])
         c_params = critics.init(k_c, obs[0], jnp.zeros(vec_env.action_dim))
-        example = replay.transition_item(obs[0], jnp.zeros(vec_env.action_dim))
+        example = replay.transition_item(obs[0], jnp.zeros(vec_env.action_dim), done=n_step)
         return DDPGState(
             a_params, c_params, a_params, c_params, tx(hp).init(a_params), tx(hp).init(c_params),
-            replay.init(example, config.buffer_size), EnvCarry(env_state, obs),
+            replay.init(example, capacity), EnvCarry(env_state, obs),
             jnp.zeros((config.num_envs, vec_env.action_dim)), key, hp, jnp.int32(0),
             obs_norm_init(vec_env.obs_shape) if config.normalize_obs else None,
         )
@@ -181,12 +193,13 @@ def make(env, env_params, config: DDPGConfig = DDPGConfig(), total_steps: int | 
         key, step = xs
         hp = state.hp
         k_batch, k_target = jax.random.split(key) if config.target_noise > 0 else (key, key)
-        batch = replay.sample(state.buffer, k_batch, config.batch_size)
+        batch = replay_batch(state.buffer, k_batch, config.batch_size, config.n_step,
+                             config.num_envs, hp["gamma"])
         batch = {**batch, "obs": norm(state.obs_norm, batch["obs"]),
                  "next_obs": norm(state.obs_norm, batch["next_obs"])}
         next_action = target_action(state.actor_target, batch["next_obs"], k_target, hp)
         next_q = jnp.min(critics.all(state.critic_target, batch["next_obs"], next_action), axis=0)
-        target_q = batch["reward"] + hp["gamma"] * (1.0 - batch["terminated"]) * next_q
+        target_q = batch["reward"] + batch["discount"] * next_q
         c_grads, c_metrics = jax.grad(critic_loss, argnums=1, has_aux=True)(
             critics, state.critic, batch, target_q
         )
@@ -219,7 +232,7 @@ def make(env, env_params, config: DDPGConfig = DDPGConfig(), total_steps: int | 
             noise = state.noise - hp["ou_theta"] * state.noise + hp["exploration_noise"] * eps
         else:
             noise = hp["exploration_noise"] * eps
-        warm = state.buffer.size < config.learning_starts
+        warm = state.buffer.size < learning_starts
 
         def policy(k, obs):
             a = actor.apply(state.actor, norm(state.obs_norm, obs))
@@ -228,7 +241,7 @@ def make(env, env_params, config: DDPGConfig = DDPGConfig(), total_steps: int | 
             return a, jnp.zeros(obs.shape[0])
 
         env_carry, traj = rollout(vec_env, policy, state.env, k_roll, 1)
-        items = replay.transitions(traj)
+        items = replay.transitions(traj, done=n_step)
         # OU noise restarts with each episode.
         done = (traj.terminated[0] | traj.truncated[0])[:, None]
         state = state.replace(buffer=replay.add(state.buffer, items), env=env_carry, key=key,
@@ -247,8 +260,7 @@ def make(env, env_params, config: DDPGConfig = DDPGConfig(), total_steps: int | 
             zero = jnp.float32(0.0)
             return state, {"critic_loss": zero, "q_mean": zero, "actor_loss": zero}
 
-        state, metrics = jax.lax.cond(state.buffer.size >= config.learning_starts, train, skip,
-                                      state)
+        state, metrics = jax.lax.cond(state.buffer.size >= learning_starts, train, skip, state)
         metrics.update(episode_metrics(traj))
         return state.replace(updates=state.updates + 1), metrics
 

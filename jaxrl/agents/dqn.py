@@ -5,7 +5,8 @@ linearly over the first `exploration_fraction` of the run), stores the transitio
 `gradient_steps` TD steps on minibatches drawn from the replay buffer once it holds
 `learning_starts` transitions. The target network is copied every `target_update_period`
 updates (or tracked with Polyak averaging when `tau` < 1). TD targets bootstrap from the final
-observation on truncation and not on termination. Deviations from the paper: Adam, not RMSProp;
+observation on truncation and not on termination; with `n_step` > 1 they sum n rewards of
+one env first (stopping where its episode ended). Deviations from the paper: Adam, not RMSProp;
 the replay buffer and all envs live on the device.
 """
 
@@ -18,7 +19,15 @@ import jax.numpy as jnp
 from flax import struct
 
 from jaxrl import losses, replay
-from jaxrl.agents.common import Algorithm, apply_gradients, field, hyperparams, make_optimizer
+from jaxrl.agents.common import (
+    Algorithm,
+    apply_gradients,
+    field,
+    hyperparams,
+    make_optimizer,
+    replay_batch,
+    replay_capacity,
+)
 from jaxrl.networks import NatureCNN, QNet
 from jaxrl.rollout import EnvCarry, episode_metrics, rollout, vec_env_for
 
@@ -39,6 +48,8 @@ class DQNConfig:
     exploration_steps: int = field(0, "env steps (per seed) of epsilon decay; 0 = use the fraction")
     lr: float = field(1e-3, "learning rate")
     gamma: float = field(0.99, "discount factor")
+    n_step: int = field(1, "n-step TD targets: sum up to n rewards of one env, then bootstrap "
+                           "(the buffer rounds up to a multiple of num_envs)")
     tau: float = field(1.0, "target update: 1 = hard copy every period, < 1 = Polyak every update")
     eps_start: float = field(1.0, "initial epsilon")
     eps_end: float = field(0.05, "final epsilon")
@@ -100,11 +111,13 @@ def q_values(q_net, params, target_params, obs, next_obs, double: bool, stacked:
     return q_tm1, frozen(q_t), rest[0] if double else None
 
 
-def dqn_loss(q_net, params, target_params, batch, hp, double: bool, kind: str,
+def dqn_loss(q_net, params, target_params, batch, double: bool, kind: str,
              stacked: bool = False, q_t=None):
+    """The TD loss of a minibatch: obs, action, reward, discount (gamma * (1 - terminated), or
+    its n-step form), next_obs, and optionally mask (see `agents.common.replay_batch`)."""
     q_tm1, q_t, q_t_online = q_values(q_net, params, target_params, batch["obs"],
                                       batch["next_obs"], double, stacked, q_t)
-    discount = hp["gamma"] * (1.0 - batch["terminated"])
+    discount = batch["discount"]
     if double:
         target = losses.double_q_learning_target(batch["reward"], discount, q_t, q_t_online)
     else:
@@ -125,10 +138,17 @@ def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | No
         raise ValueError(f"unknown loss {config.loss!r}; choose huber or mse")
     if config.batch_size > config.buffer_size or config.num_envs > config.buffer_size:
         raise ValueError("buffer_size must be at least batch_size and num_envs")
+    if config.n_step < 1:
+        raise ValueError(f"n_step must be at least 1, got {config.n_step}")
     image = len(vec_env.obs_shape) == 3  # [C, H, W] frames: the Nature CNN
     q_net = (NatureCNN(vec_env.action_dim, config.dueling) if image else
              QNet(vec_env.action_dim, tuple(config.hidden), config.activation, config.dueling))
     masked = vec_env.masks_steps
+    n_step = config.n_step > 1
+    capacity = replay_capacity(config.buffer_size, config.num_envs, config.n_step)
+    # An n-step minibatch needs n transitions of each env in the buffer.
+    learning_starts = (max(config.learning_starts, config.n_step * config.num_envs) if n_step
+                       else config.learning_starts)
     budget = float(total_steps or 100_000)
 
     def tx(hp):
@@ -157,16 +177,16 @@ def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | No
         k_net, k_env, key = jax.random.split(key, 3)
         obs, env_state = vec_env.reset(k_env)
         params = q_net.init(k_net, obs[0])
-        example = replay.transition_item(obs[0], jnp.int32(0), masked)
+        example = replay.transition_item(obs[0], jnp.int32(0), masked, done=n_step)
         return DQNState(params, params, tx(hp).init(params),
-                        replay.init(example, config.buffer_size), EnvCarry(env_state, obs), key,
+                        replay.init(example, capacity), EnvCarry(env_state, obs), key,
                         hp, jnp.int32(0))
 
     def learn(carry, xs):
         params, opt_state, target_params, hp = carry
         batch, q_t = xs
         grads, metrics = jax.grad(dqn_loss, argnums=1, has_aux=True)(
-            q_net, params, target_params, batch, hp, config.double, config.loss,
+            q_net, params, target_params, batch, config.double, config.loss,
             stacked=config.stacked_forward and not image, q_t=q_t
         )
         params, opt_state = apply_gradients(tx(hp), grads, opt_state, params, hp["lr"])
@@ -179,7 +199,7 @@ def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | No
         policy = lambda k, obs: (  # noqa: E731
             act(state.params, obs, k, greedy=False, eps=eps), jnp.zeros(obs.shape[0]))
         env_carry, traj = rollout(vec_env, policy, state.env, k_roll, 1)
-        items = replay.transitions(traj, masked)
+        items = replay.transitions(traj, masked, done=n_step)
         state = state.replace(buffer=replay.add(state.buffer, items), env=env_carry, key=key)
 
         # The minibatches are drawn first; only the learner's leaves go through the cond and
@@ -187,7 +207,9 @@ def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | No
         def train(operands):
             params, opt_state, buffer = operands
             keys = jax.random.split(k_learn, config.gradient_steps)
-            batches = jax.vmap(lambda k: replay.sample(buffer, k, config.batch_size))(keys)
+            batches = jax.vmap(lambda k: replay_batch(
+                buffer, k, config.batch_size, config.n_step, config.num_envs,
+                state.hp["gamma"]))(keys)
             q_t = target_q_values(state.target_params, batches["next_obs"])
             (params, opt_state, _, _), metrics = jax.lax.scan(
                 learn, (params, opt_state, state.target_params, state.hp), (batches, q_t),
@@ -198,7 +220,7 @@ def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | No
             params, opt_state, _ = operands
             return (params, opt_state), {"loss": jnp.float32(0.0), "q_mean": jnp.float32(0.0)}
 
-        ready = state.buffer.size >= config.learning_starts
+        ready = state.buffer.size >= learning_starts
         (params, opt_state), metrics = jax.lax.cond(
             ready, train, skip, (state.params, state.opt_state, state.buffer))
         state = state.replace(params=params, opt_state=opt_state)
