@@ -37,13 +37,15 @@ REPORT = {
 }
 
 
-def run_pair(algo: str, env_id: str, seeds: int, eval_episodes: int, total_steps=None) -> dict:
+def run_pair(algo: str, env_id: str, seeds: int, eval_episodes: int, total_steps=None,
+             extra=()) -> dict:
     from jaxrl.train import parse_args, train
 
     argv = ["--algo", algo, "--env", env_id, "--num-seeds", str(seeds),
             "--eval-episodes", str(eval_episodes)]
     if total_steps:
         argv += ["--total-steps", str(total_steps)]
+    argv += list(extra)
     run, algo_cfg, _ = parse_args(argv)
     t0 = time.perf_counter()
     summary = train(run, algo_cfg, quiet=True)
@@ -79,6 +81,8 @@ def main(argv=None):
     p.add_argument("--pairs", default=",".join(env for _, env in PAIRS),
                    help="comma-separated env ids out of the five")
     p.add_argument("--total-steps", type=int, default=None, help="override every preset's budget")
+    p.add_argument("--extra", default="", help="extra training flags for every pair, "
+                   "space-separated (e.g. \"--n-step 3\")")
     p.add_argument("--json", default=None)
     p.add_argument("--quick", action="store_true", help="2 seeds, 2000 steps, 10 eval episodes")
     args = p.parse_args(argv)
@@ -97,7 +101,8 @@ def main(argv=None):
     for algo, env_id in PAIRS:
         if env_id not in wanted:
             continue
-        r = run_pair(algo, env_id, args.seeds, args.eval_episodes, args.total_steps)
+        r = run_pair(algo, env_id, args.seeds, args.eval_episodes, args.total_steps,
+                     args.extra.split())
         rows.append(r)
         rep_first, rep_ratio = REPORT[env_id]
         print(f"{env_id + ' (' + algo.upper() + ')':<32}{_f(r['first_success_median'], '.1f'):>12}"

@@ -98,7 +98,7 @@ def member_rows(summary, algo, env_id, seeds, eval_episodes):
 
 
 def run_one(algo, env_id, seeds, out, total_steps=None, extra=(), eval_episodes=EVAL_EPISODES,
-            gif=False):
+            gif=False, gif_episodes=1):
     """Train one (algo, lander) pair; one row per sweep member (one row without --sweep)."""
     from jaxrl.config import validate
     from jaxrl.evaluate import save_episode_gif
@@ -123,10 +123,11 @@ def run_one(algo, env_id, seeds, out, total_steps=None, extra=(), eval_episodes=
             s = setup(run, cfg)
             path, ret, length = save_episode_gif(
                 env_id, s.env, s.env_params, s.algo, summary["states"], best,
-                os.path.join(out_dir, "landing.gif"), jax.random.key(run.seed + 11))
+                os.path.join(out_dir, "landing.gif"), jax.random.key(run.seed + 11),
+                episodes=gif_episodes)
             for r in rows:
-                r["gif"] = {"path": path, "run_index": best, "return": float(ret),
-                            "length": int(length)}
+                r["gif"] = {"path": path, "run_index": best, "episodes": gif_episodes,
+                            "return": float(ret), "length": float(length)}
     return rows
 
 
@@ -145,7 +146,9 @@ def main(argv=None):
     p.add_argument("--json", default=None)
     p.add_argument("--eval-episodes", type=int, default=EVAL_EPISODES)
     p.add_argument("--gif", action="store_true",
-                   help="with --out: a GIF of one greedy episode of each run's best seed")
+                   help="with --out: a GIF of greedy episodes of each run's best seed")
+    p.add_argument("--gif-episodes", type=int, default=1,
+                   help="episodes in each GIF, one after another (the first ones, not picked)")
     p.add_argument("--quick", action="store_true",
                    help="one run, 2 seeds, 2048 steps, 4 eval episodes, fast solver, 200-step episodes")
     args = p.parse_args(argv)
@@ -170,7 +173,7 @@ def main(argv=None):
     rows = []
     for algo, env_id in runs:
         for r in run_one(algo, env_id, args.seeds, args.out, args.total_steps, extra,
-                         args.eval_episodes, gif=args.gif):
+                         args.eval_episodes, gif=args.gif, gif_episodes=args.gif_episodes):
             rows.append(r)
             name = f"{env_id} {algo}" + "".join(f" {k}={v:g}" for k, v in r["sweep"].items())
             print(f"{name:<30}{r['seeds_solved']:>4}/{args.seeds:<2}"

@@ -88,7 +88,10 @@ PRESETS: dict[tuple[str, str], dict[str, Any]] = {
                                            "gradient_steps": 8, "batch_size": 256,
                                            "buffer_size": 300_000, "learning_starts": 10_000,
                                            "hidden": (400, 300), "exploration_noise": 0.1},
-    ("ddpg", "Pendulum-v1"): {"total_steps": 20_000},
+    # 3-step targets: CPU, 8 seeds x 1000 greedy episodes, greedy success 69.8% (worst seed 68%)
+    # against 67.4% (53%) one-step, first success at episode 26.5 against 54.5, for the same
+    # time; any policy's bound is ~74% (benchmarks/pendulum_optimum.py).
+    ("ddpg", "Pendulum-v1"): {"total_steps": 20_000, "n_step": 3},
     ("td3", "Pendulum-v1"): {"total_steps": 20_000},
     # Temporally correlated, large exploration and a slower actor: a 2x2 sweep over noise
     # (0.5, 0.8) x actor lr (1e-3, 3e-4), 2 seeds each, CPU: 0.8 / 3e-4 greedy 93.3 (min 92.3).

@@ -166,18 +166,26 @@ def record_episode(env, env_params, act, policy_params, key, renderer, max_frame
 
 
 def save_episode_gif(env_id: str, env, env_params, algo, states, index: int, path: str, key,
-                     max_frames: int = 600, fps: int = 30):
-    """Render one greedy episode of run `index` of the batched agent `states` to a GIF at `path`.
-    Returns (path, return, length)."""
+                     max_frames: int = 600, fps: int = 30, episodes: int = 1):
+    """Render greedy episodes of run `index` of the batched agent `states` to a GIF at `path`:
+    `episodes` of them one after another (keys split from `key`, none picked), up to
+    `max_frames` frames each. Returns (path, return, length), the mean over the episodes
+    where there are several."""
+    import numpy as np
+
     from envs.render import Renderer, save_gif
 
     params = jax.tree.map(lambda x: x[index], jax.vmap(algo.policy_params)(states))
     renderer = Renderer(env_id, env_params)
+    keys = [key] if episodes == 1 else list(jax.random.split(key, episodes))
     try:
-        frames, ret, length = record_episode(env, env_params, algo.act, params, key, renderer,
-                                             max_frames)
+        runs = [record_episode(env, env_params, algo.act, params, k, renderer, max_frames)
+                for k in keys]
     finally:
         renderer.close()
+    frames = np.concatenate([r[0] for r in runs])
+    ret = float(np.mean([r[1] for r in runs]))
+    length = float(np.mean([r[2] for r in runs]))
     return save_gif(frames, path, fps), ret, length
 
 
@@ -205,14 +213,18 @@ def main(argv=None) -> int:
     p.add_argument("--gif", default=None, help="GIF path (default RUN_DIR/episode.gif)")
     p.add_argument("--no-gif", action="store_true", help="skip the GIF")
     p.add_argument("--fps", type=int, default=30)
-    p.add_argument("--max-frames", type=int, default=600, help="frames kept in the GIF")
+    p.add_argument("--max-frames", type=int, default=600, help="frames kept of each episode")
+    p.add_argument("--gif-episodes", type=int, default=1,
+                   help="greedy episodes in the GIF, one after another")
     args = p.parse_args(argv)
     try:
         config = os.path.join(args.run_dir, "config.json")
         if not os.path.isfile(config):
             raise ConfigError(f"{args.run_dir}: no config.json, so not a run folder")
-        if args.episodes <= 0:
-            raise ConfigError(f"--episodes must be positive, got {args.episodes}")
+        for flag in ("episodes", "gif_episodes", "max_frames", "fps"):
+            if getattr(args, flag) <= 0:
+                raise ConfigError(f"--{flag.replace('_', '-')} must be positive, got "
+                                  f"{getattr(args, flag)}")
         saved = checkpoint.list_checkpoints(os.path.join(args.run_dir, "checkpoints"))
         if not saved:
             raise ConfigError(f"{args.run_dir}: no checkpoint in checkpoints/ to evaluate")
@@ -242,9 +254,10 @@ def main(argv=None) -> int:
         path, ret, length = save_episode_gif(
             run.env, s.env, s.env_params, s.algo, states, args.seed_index,
             args.gif or os.path.join(args.run_dir, "episode.gif"), jax.random.key(run.seed + 11),
-            args.max_frames, args.fps)
+            args.max_frames, args.fps, args.gif_episodes)
         report["gif"] = path
-        print(f"wrote {path}: seed {args.seed_index}, {length} steps, return {ret:.2f}")
+        what = "" if args.gif_episodes == 1 else f"{args.gif_episodes} episodes, mean "
+        print(f"wrote {path}: seed {args.seed_index}, {what}{length:g} steps, return {ret:.2f}")
     tmp = os.path.join(args.run_dir, "eval.json.tmp")
     with open(tmp, "w") as f:
         json.dump(report, f, indent=2)

@@ -194,8 +194,8 @@ def test_evaluate_a_run_folder_prints_success_and_writes_a_gif(tmp_path):
     assert p.returncode == 0, p.stderr
     env = dict(os.environ, PYTHONPATH=ROOT)
     ev = subprocess.run([sys.executable, "-m", "jaxrl.evaluate", str(out), "--episodes", "4",
-                         "--max-frames", "50"], capture_output=True, text=True, cwd=ROOT, env=env,
-                        timeout=600)
+                         "--max-frames", "25", "--gif-episodes", "2"], capture_output=True,
+                        text=True, cwd=ROOT, env=env, timeout=600)
     assert ev.returncode == 0, ev.stderr
     assert "greedy return" in ev.stdout and "success rate" in ev.stdout
     report = json.loads((out / "eval.json").read_text())
@@ -205,8 +205,9 @@ def test_evaluate_a_run_folder_prints_success_and_writes_a_gif(tmp_path):
     from PIL import Image
 
     with Image.open(gif) as im:
-        # gymnasium's CartPole picture; PIL merges identical consecutive frames
-        assert im.size == (600, 400) and 10 <= im.n_frames <= 50
+        # gymnasium's CartPole picture; two episodes of at most 25 frames each (PIL merges
+        # identical consecutive frames), so more than one episode's cap
+        assert im.size == (600, 400) and 25 < im.n_frames <= 50
     assert ev.stderr.strip() == ""  # no warnings, no SDL noise
     bad = subprocess.run([sys.executable, "-m", "jaxrl.evaluate", str(tmp_path / "none")],
                          capture_output=True, text=True, cwd=ROOT, env=env, timeout=600)

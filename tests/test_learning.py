@@ -36,8 +36,9 @@ def test_dqn_learns_cartpole():
 
 
 def test_ddpg_learns_pendulum():
-    # The preset's 5,000 updates with (128, 128) layers instead of (256, 256), for the CPU budget
-    # (24 s instead of 51 s here): 11 of 12 seeds (seeds 5-7) scored >= -250, the worst -497.
+    # The preset's 5,000 updates (3-step targets) with (128, 128) layers instead of (256, 256),
+    # for the CPU budget: 12 of 12 seeds (seeds 5-7) scored >= -250, from -97 to -162 (one-step
+    # targets: 11 of 12, the worst -497).
     returns, _ = train_eval("ddpg", "Pendulum-v1", seed=6, hidden=(128, 128))
     print("ddpg Pendulum-v1 greedy returns per seed:", returns)
     assert np.sum(returns >= -250) >= 3, returns
