@@ -194,7 +194,7 @@ def test_evaluate_a_run_folder_prints_success_and_writes_a_gif(tmp_path):
     assert p.returncode == 0, p.stderr
     env = dict(os.environ, PYTHONPATH=ROOT)
     ev = subprocess.run([sys.executable, "-m", "jaxrl.evaluate", str(out), "--episodes", "4",
-                         "--max-frames", "25", "--gif-episodes", "2"], capture_output=True,
+                         "--max-frames", "8", "--gif-episodes", "2"], capture_output=True,
                         text=True, cwd=ROOT, env=env, timeout=600)
     assert ev.returncode == 0, ev.stderr
     assert "greedy return" in ev.stdout and "success rate" in ev.stdout
@@ -205,9 +205,15 @@ def test_evaluate_a_run_folder_prints_success_and_writes_a_gif(tmp_path):
     from PIL import Image
 
     with Image.open(gif) as im:
-        # gymnasium's CartPole picture; two episodes of at most 25 frames each (PIL merges
-        # identical consecutive frames), so more than one episode's cap
-        assert im.size == (600, 400) and 25 < im.n_frames <= 50
+        # gymnasium's CartPole picture. Two episodes of 8 frames each (any CartPole episode is
+        # longer) at 30 fps: PIL merges identical consecutive frames and sums their durations,
+        # so the GIF's length, not its frame count, says more than one episode is in it.
+        assert im.size == (600, 400)
+        total_ms = 0
+        for i in range(im.n_frames):
+            im.seek(i)
+            total_ms += im.info["duration"]
+        assert 8 * 34 < total_ms <= 16 * 34, total_ms
     assert ev.stderr.strip() == ""  # no warnings, no SDL noise
     bad = subprocess.run([sys.executable, "-m", "jaxrl.evaluate", str(tmp_path / "none")],
                          capture_output=True, text=True, cwd=ROOT, env=env, timeout=600)
