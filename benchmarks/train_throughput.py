@@ -37,14 +37,15 @@ import jax  # noqa: E402
 # config: 10 envs, 50k buffer, 5k warm-up, batch 100, 5 gradient steps per 10 env steps, Polyak
 # 0.98 (our tau 0.02), dueling double DQN with swish (silu). DDPG against rejax's TD3 config:
 # 1 env, 10k buffer, batch 100, tau 0.05, noise 0.3, swish, 10k steps.
+# One-step targets, as rejax's, whatever our presets take (flags go on top of the preset).
 REJAX_DQN = dict(
     num_envs=10, buffer_size=50_000, learning_starts=5_000, batch_size=100, gradient_steps=5,
     tau=0.02, lr=1e-3, dueling=True, double=True, activation="silu", eps_end=0.05,
-    exploration_fraction=0.5, max_grad_norm=10.0, hidden=(64, 64), total_steps=100_000)
+    exploration_fraction=0.5, max_grad_norm=10.0, hidden=(64, 64), total_steps=100_000, n_step=1)
 REJAX_TD3 = dict(
     num_envs=1, buffer_size=10_000, learning_starts=1_000, batch_size=100, tau=0.05,
     actor_lr=1e-3, critic_lr=1e-3, exploration_noise=0.3, activation="silu",
-    hidden=(64, 64), max_grad_norm=100.0, total_steps=10_000)
+    hidden=(64, 64), max_grad_norm=100.0, total_steps=10_000, n_step=1)
 CASES = [
     ("ppo", "ppo", "CartPole-v1", None, "ppo"),
     ("a2c", "a2c", "CartPole-v1", None, "ppo"),
@@ -75,8 +76,9 @@ CASES = [
      dict(REJAX_TD3, scan_unroll=4), "td3"),
     ("ddpg preset", "ddpg", "Pendulum-v1", None, "td3"),
     # Four times the preset's envs for the same 5,000 updates: the learner's work per env step
-    # falls 4x. CPU, 8 seeds: greedy -169.9 (worst -283) against the preset's -229.1 (-482). Not
-    # the preset because the 2021 report counts training episodes, which 16 envs spend 4x faster.
+    # falls 4x. CPU, 8 seeds: greedy -169.9 (worst -283) against the preset's -229.1 (-482),
+    # both measured with one-step targets, before the preset took 3-step ones. Not the preset
+    # because the 2021 report counts training episodes, which 16 envs spend 4x faster.
     ("ddpg 16 envs", "ddpg", "Pendulum-v1", dict(num_envs=16, total_steps=80_000), "td3"),
 ]
 EVAL_EPISODES = 128
