@@ -52,13 +52,14 @@ def sample(state: ReplayState, key, batch_size: int):
     return jax.tree.map(lambda buf: buf[idx], state.data)
 
 
-def sample_sequences(state: ReplayState, key, batch_size: int, length: int, stride: int):
-    """`batch_size` runs of `length` consecutive transitions of one env each: items [B, length].
+def sequence_indices(state: ReplayState, key, batch_size: int, length: int, stride: int):
+    """Slots of `batch_size` runs of `length` consecutive transitions of one env: [B, length].
 
     For a buffer fed `stride` items per `add` (one per env) whose capacity is a multiple of
     `stride`, an env's next transition sits `stride` slots after its last one. Starts are drawn
     uniformly from the filled slots that have `length - 1` later transitions of their env in the
-    buffer, so a run never reads an empty or an overwritten slot.
+    buffer, so a run never reads an empty or an overwritten slot. Callers gather only the fields
+    they need at each position (`buf[idx]`).
     """
     capacity = state.capacity
     if capacity % stride:
@@ -67,8 +68,7 @@ def sample_sequences(state: ReplayState, key, batch_size: int, length: int, stri
     starts = jnp.maximum(state.size - (length - 1) * stride, 1)
     oldest = (state.pos - state.size) % capacity
     first = (oldest + jax.random.randint(key, (batch_size,), 0, starts)) % capacity
-    idx = (first[:, None] + stride * jnp.arange(length)[None, :]) % capacity
-    return jax.tree.map(lambda buf: buf[idx], state.data)
+    return (first[:, None] + stride * jnp.arange(length)[None, :]) % capacity
 
 
 def transition_item(obs, action, masked: bool = False, done: bool = False):

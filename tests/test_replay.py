@@ -53,8 +53,9 @@ def test_sequences_follow_one_env_and_never_read_past_the_newest():
     buf = replay.init({"x": jnp.float32(0)}, capacity=6)
     for step in range(4):
         buf = replay.add(buf, {"x": 10.0 * step + jnp.arange(2, dtype=jnp.float32)})
-    seq = np.asarray(replay.sample_sequences(buf, jax.random.key(0), 2000, 2, 2)["x"])
+    idx = replay.sequence_indices(buf, jax.random.key(0), 2000, 2, 2)
+    seq = np.asarray(buf.data["x"][idx])
     assert seq.shape == (2000, 2)
     assert {tuple(r) for r in seq.tolist()} == {(10, 20), (11, 21), (20, 30), (21, 31)}
     with pytest.raises(ValueError, match="multiple of the stride"):
-        replay.sample_sequences(replay.init({"x": jnp.float32(0)}, 5), jax.random.key(0), 4, 2, 2)
+        replay.sequence_indices(replay.init({"x": jnp.float32(0)}, 5), jax.random.key(0), 4, 2, 2)

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -88,27 +88,41 @@ def apply_gradients(tx, grads, opt_state, params, lr):
     return params, opt_state
 
 
-def replay_capacity(buffer_size: int, num_envs: int, n_step: int) -> int:
-    """The buffer's capacity: `buffer_size`, rounded up to a multiple of `num_envs` for n-step
-    returns (an env's consecutive transitions then sit `num_envs` slots apart)."""
-    return buffer_size if n_step == 1 else -(-buffer_size // num_envs) * num_envs
+class ReplayPlan(NamedTuple):
+    capacity: int  # buffer_size, rounded up to a multiple of num_envs for n-step targets
+    learning_starts: int  # at least n transitions of each env for n-step targets
+    store_done: bool  # n-step targets stop at episode ends, so the buffer keeps "done"
+
+
+def replay_plan(config) -> ReplayPlan:
+    """The replay buffer an off-policy config (num_envs, buffer_size, learning_starts, n_step)
+    needs. With n-step targets an env's consecutive transitions sit `num_envs` slots apart."""
+    n, envs = config.n_step, config.num_envs
+    if n < 1:
+        raise ValueError(f"n_step must be at least 1, got {n}")
+    if n == 1:
+        return ReplayPlan(config.buffer_size, config.learning_starts, False)
+    return ReplayPlan(-(-config.buffer_size // envs) * envs,
+                      max(config.learning_starts, n * envs), True)
 
 
 def replay_batch(buffer, key, batch_size: int, n_step: int, num_envs: int, gamma) -> dict:
     """A minibatch of transitions with its TD "discount": gamma * (1 - terminated) for one-step
     transitions; for n-step ones the n-step return as "reward", the observation the target
     bootstraps from as "next_obs", and gamma^k (1 - terminated) as "discount" (k transitions
-    summed, fewer than n where the episode ended: `losses.n_step_return`)."""
+    summed, fewer than n where the episode ended: `losses.n_step_return`). Only the scalars are
+    read at every position of a run; observations once each."""
     if n_step == 1:
         batch = replay.sample(buffer, key, batch_size)
         return {**batch, "discount": gamma * (1.0 - batch["terminated"])}
-    seq = replay.sample_sequences(buffer, key, batch_size, n_step, num_envs)  # leaves [B, n, ...]
-    time_major = lambda x: jnp.swapaxes(x, 0, 1)  # noqa: E731
+    idx = replay.sequence_indices(buffer, key, batch_size, n_step, num_envs)  # [B, n]
+    data = buffer.data
     ret, discount, last = losses.n_step_return(
-        time_major(seq["reward"]), time_major(seq["terminated"]), time_major(seq["done"]), gamma)
-    batch = jax.tree.map(lambda x: x[:, 0], seq)
-    rows = jnp.arange(batch_size)
-    return {**batch, "reward": ret, "discount": discount, "next_obs": seq["next_obs"][rows, last]}
+        data["reward"][idx.T], data["terminated"][idx.T], data["done"][idx.T], gamma)
+    batch = jax.tree.map(lambda x: x[idx[:, 0]], {k: v for k, v in data.items()
+                                                   if k != "next_obs"})
+    next_obs = jax.tree.map(lambda x: x[idx[jnp.arange(batch_size), last]], data["next_obs"])
+    return {**batch, "reward": ret, "discount": discount, "next_obs": next_obs}
 
 
 def obs_norm_init(obs_shape) -> dict:

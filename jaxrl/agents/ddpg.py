@@ -31,7 +31,7 @@ from jaxrl.agents.common import (
     obs_norm_fold,
     obs_norm_init,
     replay_batch,
-    replay_capacity,
+    replay_plan,
 )
 from jaxrl.networks import DeterministicActor, QCritic
 from jaxrl.rollout import EnvCarry, episode_metrics, rollout, vec_env_for
@@ -138,13 +138,7 @@ def make(env, env_params, config: DDPGConfig = DDPGConfig(), total_steps: int | 
     critics = Critics(QCritic(tuple(config.hidden), config.activation), config.twin_critics)
     if config.policy_delay < 1:
         raise ValueError(f"policy_delay must be at least 1, got {config.policy_delay}")
-    if config.n_step < 1:
-        raise ValueError(f"n_step must be at least 1, got {config.n_step}")
-    n_step = config.n_step > 1
-    capacity = replay_capacity(config.buffer_size, config.num_envs, config.n_step)
-    # An n-step minibatch needs n transitions of each env in the buffer.
-    learning_starts = (max(config.learning_starts, config.n_step * config.num_envs) if n_step
-                       else config.learning_starts)
+    plan = replay_plan(config)
 
     def tx(hp):
         return make_optimizer("adam", hp["max_grad_norm"])
@@ -172,10 +166,11 @@ def make(env, env_params, config: DDPGConfig = DDPGConfig(), total_steps: int | 
         obs, env_state = vec_env.reset(k_env)
         a_params = actor.init(k_a, obs[0])
         c_params = critics.init(k_c, obs[0], jnp.zeros(vec_env.action_dim))
-        example = replay.transition_item(obs[0], jnp.zeros(vec_env.action_dim), done=n_step)
+        example = replay.transition_item(obs[0], jnp.zeros(vec_env.action_dim),
+                                         done=plan.store_done)
         return DDPGState(
             a_params, c_params, a_params, c_params, tx(hp).init(a_params), tx(hp).init(c_params),
-            replay.init(example, capacity), EnvCarry(env_state, obs),
+            replay.init(example, plan.capacity), EnvCarry(env_state, obs),
             jnp.zeros((config.num_envs, vec_env.action_dim)), key, hp, jnp.int32(0),
             obs_norm_init(vec_env.obs_shape) if config.normalize_obs else None,
         )
@@ -232,7 +227,7 @@ def make(env, env_params, config: DDPGConfig = DDPGConfig(), total_steps: int | 
             noise = state.noise - hp["ou_theta"] * state.noise + hp["exploration_noise"] * eps
         else:
             noise = hp["exploration_noise"] * eps
-        warm = state.buffer.size < learning_starts
+        warm = state.buffer.size < plan.learning_starts
 
         def policy(k, obs):
             a = actor.apply(state.actor, norm(state.obs_norm, obs))
@@ -241,7 +236,7 @@ def make(env, env_params, config: DDPGConfig = DDPGConfig(), total_steps: int | 
             return a, jnp.zeros(obs.shape[0])
 
         env_carry, traj = rollout(vec_env, policy, state.env, k_roll, 1)
-        items = replay.transitions(traj, done=n_step)
+        items = replay.transitions(traj, done=plan.store_done)
         # OU noise restarts with each episode.
         done = (traj.terminated[0] | traj.truncated[0])[:, None]
         state = state.replace(buffer=replay.add(state.buffer, items), env=env_carry, key=key,
@@ -260,7 +255,8 @@ def make(env, env_params, config: DDPGConfig = DDPGConfig(), total_steps: int | 
             zero = jnp.float32(0.0)
             return state, {"critic_loss": zero, "q_mean": zero, "actor_loss": zero}
 
-        state, metrics = jax.lax.cond(state.buffer.size >= learning_starts, train, skip, state)
+        state, metrics = jax.lax.cond(state.buffer.size >= plan.learning_starts, train, skip,
+                                      state)
         metrics.update(episode_metrics(traj))
         return state.replace(updates=state.updates + 1), metrics
 

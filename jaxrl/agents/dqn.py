@@ -26,7 +26,7 @@ from jaxrl.agents.common import (
     hyperparams,
     make_optimizer,
     replay_batch,
-    replay_capacity,
+    replay_plan,
 )
 from jaxrl.networks import NatureCNN, QNet
 from jaxrl.rollout import EnvCarry, episode_metrics, rollout, vec_env_for
@@ -138,17 +138,11 @@ def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | No
         raise ValueError(f"unknown loss {config.loss!r}; choose huber or mse")
     if config.batch_size > config.buffer_size or config.num_envs > config.buffer_size:
         raise ValueError("buffer_size must be at least batch_size and num_envs")
-    if config.n_step < 1:
-        raise ValueError(f"n_step must be at least 1, got {config.n_step}")
     image = len(vec_env.obs_shape) == 3  # [C, H, W] frames: the Nature CNN
     q_net = (NatureCNN(vec_env.action_dim, config.dueling) if image else
              QNet(vec_env.action_dim, tuple(config.hidden), config.activation, config.dueling))
     masked = vec_env.masks_steps
-    n_step = config.n_step > 1
-    capacity = replay_capacity(config.buffer_size, config.num_envs, config.n_step)
-    # An n-step minibatch needs n transitions of each env in the buffer.
-    learning_starts = (max(config.learning_starts, config.n_step * config.num_envs) if n_step
-                       else config.learning_starts)
+    plan = replay_plan(config)
     budget = float(total_steps or 100_000)
 
     def tx(hp):
@@ -177,9 +171,10 @@ def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | No
         k_net, k_env, key = jax.random.split(key, 3)
         obs, env_state = vec_env.reset(k_env)
         params = q_net.init(k_net, obs[0])
-        example = replay.transition_item(obs[0], jnp.int32(0), masked, done=n_step)
+        example = replay.transition_item(obs[0], jnp.int32(0), masked,
+                                         done=plan.store_done)
         return DQNState(params, params, tx(hp).init(params),
-                        replay.init(example, capacity), EnvCarry(env_state, obs), key,
+                        replay.init(example, plan.capacity), EnvCarry(env_state, obs), key,
                         hp, jnp.int32(0))
 
     def learn(carry, xs):
@@ -199,7 +194,7 @@ def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | No
         policy = lambda k, obs: (  # noqa: E731
             act(state.params, obs, k, greedy=False, eps=eps), jnp.zeros(obs.shape[0]))
         env_carry, traj = rollout(vec_env, policy, state.env, k_roll, 1)
-        items = replay.transitions(traj, masked, done=n_step)
+        items = replay.transitions(traj, masked, done=plan.store_done)
         state = state.replace(buffer=replay.add(state.buffer, items), env=env_carry, key=key)
 
         # The minibatches are drawn first; only the learner's leaves go through the cond and
@@ -220,7 +215,7 @@ def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | No
             params, opt_state, _ = operands
             return (params, opt_state), {"loss": jnp.float32(0.0), "q_mean": jnp.float32(0.0)}
 
-        ready = state.buffer.size >= learning_starts
+        ready = state.buffer.size >= plan.learning_starts
         (params, opt_state), metrics = jax.lax.cond(
             ready, train, skip, (state.params, state.opt_state, state.buffer))
         state = state.replace(params=params, opt_state=opt_state)
