@@ -1,10 +1,30 @@
 import os
+import shutil
 import sys
+import tempfile
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 sys.path.insert(0, os.path.dirname(__file__))
+
+# One XLA compile per distinct program for the whole session. Many tests build the same program
+# from fresh closures, and every CLI test that crashes, resumes or evaluates a run starts a new
+# process that compiles again what an earlier one did; jax's persistent cache keys on the lowered
+# program (and jax's version and flags), so a hit is the same executable, never a stale one. The
+# folder is new for each session (made here, in the controller, before pytest-xdist starts its
+# workers, which inherit it; subprocesses inherit it too) and removed at the end. Tracing and
+# lowering still run every time, so the tests that count traces ("compiles once") are unchanged.
+_OWN_CACHE = "JAX_COMPILATION_CACHE_DIR" not in os.environ
+if _OWN_CACHE:
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = tempfile.mkdtemp(prefix="jaxrl-test-xla-cache-")
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
 
 # Before jax starts its CPU backend: see jaxrl/_platform.py.
 from jaxrl._platform import avoid_cpu_deadlock  # noqa: E402
 
 avoid_cpu_deadlock()
+
+
+def pytest_unconfigure(config):
+    if _OWN_CACHE and not hasattr(config, "workerinput"):  # the controller, after every worker
+        shutil.rmtree(os.environ["JAX_COMPILATION_CACHE_DIR"], ignore_errors=True)
