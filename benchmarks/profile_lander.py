@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import contextlib
 import glob
 import gzip
 import json
@@ -137,11 +138,14 @@ def main(argv=None):
     args = p.parse_args(argv)
     if args.quick:  # 64 envs x 10 steps is also lander_throughput's quick run: one compile less
         args.batches, args.steps, args.mode = "16,64", 10, "30/10"
-    trace_dir = args.trace_dir or tempfile.mkdtemp(prefix="jaxrl_profile_")
     device = jax.devices()[0].device_kind
     print(f"device: {device}; {args.env}, solver {args.mode}, {args.steps} steps per scan")
-    rows = [profile(args.env, args.mode, int(n), args.steps, trace_dir)
-            for n in args.batches.split(",")]
+    # Without --trace-dir the traces are read, summarised and removed.
+    with contextlib.ExitStack() as stack:
+        trace_dir = args.trace_dir or stack.enter_context(
+            tempfile.TemporaryDirectory(prefix="jaxrl_profile_"))
+        rows = [profile(args.env, args.mode, int(n), args.steps, trace_dir)
+                for n in args.batches.split(",")]
     for r in rows:
         print(f"\n{r['num_envs']} envs: {r['steps_per_s']:.3g} steps/s, {r['us_per_step']:.0f} us "
               f"per step; {r['kernels_per_step']:.0f} device events per step, mean "

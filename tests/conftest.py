@@ -18,6 +18,10 @@ if _OWN_CACHE:
     os.environ["JAX_COMPILATION_CACHE_DIR"] = tempfile.mkdtemp(prefix="jaxrl-test-xla-cache-")
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
+if _OWN_CACHE:
+    # A hit logs two C++ lines on stderr (the CPU features XLA tunes for, which is not an ISA
+    # mismatch on this same machine): they would break the tests that a CLI prints one clean line.
+    os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")
 
 # Before jax starts its CPU backend: see jaxrl/_platform.py.
 from jaxrl._platform import avoid_cpu_deadlock  # noqa: E402

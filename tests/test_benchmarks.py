@@ -182,13 +182,17 @@ def test_profile_summary_of_a_hand_made_trace():
         ("fusion_b", 1, 35), ("fusion_a", 2, 30), ("inner", 1, 5)]
 
 
-def test_profile_lander_quick():
+def test_profile_lander_quick(tmp_path, monkeypatch):
+    import tempfile
+
     import profile_lander
 
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
     results = profile_lander.main(["--quick"])
     assert [r["num_envs"] for r in results["rows"]] == [16, 64]
     assert all(r["kernels"] > 0 and 0 < r["busy_fraction"] <= 1.0 for r in results["rows"])
     assert "fixed_us_per_step" in results
+    assert not list(tmp_path.glob("jaxrl_profile_*"))  # its default trace folder is removed
 
 
 def test_ant_refuses_extra_flags_that_its_own_flags_would_override(capsys):

@@ -149,6 +149,36 @@ def test_gaussian_by_hand():
     np.testing.assert_allclose(s.std(0), [1.0, 2.0], rtol=0.03)
 
 
+class _TableQ:
+    """Q(s) = row s of a table: one-hot observations pick a row."""
+
+    @staticmethod
+    def apply(params, obs):
+        return obs @ params
+
+
+def test_dqn_loss_with_a_reward_scale_by_hand():
+    from jaxrl.agents.dqn import dqn_loss
+
+    table = jnp.array([[0.0, 1.0], [2.0, 4.0]])  # Q(s0) = (0, 1), Q(s1) = (2, 4)
+    s0, s1 = jnp.array([1.0, 0.0]), jnp.array([0.0, 1.0])
+    # Two transitions s0 -a1-> s1: a +150 reward that goes on (gamma 0.5), a -200 that ends it.
+    batch = {"obs": jnp.stack([s0, s0]), "next_obs": jnp.stack([s1, s1]),
+             "action": jnp.array([1, 1]), "reward": jnp.array([150.0, -200.0]),
+             "discount": jnp.array([0.5, 0.0])}
+    loss = lambda scale, kind: float(dqn_loss(_TableQ, table, table, batch, False, kind,  # noqa: E731
+                                              reward_scale=scale)[0])
+    # Unscaled: targets 150 + 0.5*4 = 152 and -200; errors 151 and -201, both in Huber's linear
+    # part: (150.5 + 200.5) / 2.
+    assert loss(1.0, "huber") == pytest.approx((150.5 + 200.5) / 2)
+    # Scaled by 0.01: targets 1.5 + 2 = 3.5 and -2; errors 2.5 and -3: (2.0 + 2.5) / 2.
+    assert loss(0.01, "huber") == pytest.approx((2.0 + 2.5) / 2)
+    # By 0.002: errors 0.3 + 2 - 1 = 1.3 and -0.4 - 1 = -1.4; Huber (0.8 + 0.9) / 2, MSE halves
+    # their squares.
+    assert loss(0.002, "huber") == pytest.approx((0.8 + 0.9) / 2)
+    assert loss(0.002, "mse") == pytest.approx((0.5 * 1.3**2 + 0.5 * 1.4**2) / 2)
+
+
 @pytest.mark.parametrize("double", [False, True], ids=["dqn", "double"])
 def test_dqn_loss_in_stacked_or_fused_forward_passes_equals_separate_passes(double):
     from jaxrl.agents.dqn import dqn_loss

@@ -48,6 +48,8 @@ class DQNConfig:
     exploration_steps: int = field(0, "env steps (per seed) of epsilon decay; 0 = use the fraction")
     lr: float = field(1e-3, "learning rate")
     gamma: float = field(0.99, "discount factor")
+    reward_scale: float = field(1.0, "rewards are multiplied by this in the TD target (Q-values "
+                                     "are then in scaled units; the greedy policy is not)")
     n_step: int = field(1, "n-step TD targets: sum up to n rewards of one env, then bootstrap "
                            "(the buffer rounds up to a multiple of num_envs)")
     tau: float = field(1.0, "target update: 1 = hard copy every period, < 1 = Polyak every update")
@@ -112,16 +114,19 @@ def q_values(q_net, params, target_params, obs, next_obs, double: bool, stacked:
 
 
 def dqn_loss(q_net, params, target_params, batch, double: bool, kind: str,
-             stacked: bool = False, q_t=None):
+             stacked: bool = False, q_t=None, reward_scale=1.0):
     """The TD loss of a minibatch: obs, action, reward, discount (gamma * (1 - terminated), or
-    its n-step form), next_obs, and optionally mask (see `agents.common.replay_batch`)."""
+    its n-step form), next_obs, and optionally mask (see `agents.common.replay_batch`).
+    reward_scale multiplies the (n-step) reward: with the Huber loss's unit threshold it sets
+    how far a large reward (a lander's +-100 to +-200 at the end) pulls Q before the gradient
+    saturates."""
     q_tm1, q_t, q_t_online = q_values(q_net, params, target_params, batch["obs"],
                                       batch["next_obs"], double, stacked, q_t)
-    discount = batch["discount"]
+    discount, reward = batch["discount"], batch["reward"] * reward_scale
     if double:
-        target = losses.double_q_learning_target(batch["reward"], discount, q_t, q_t_online)
+        target = losses.double_q_learning_target(reward, discount, q_t, q_t_online)
     else:
-        target = losses.q_learning_target(batch["reward"], discount, q_t)
+        target = losses.q_learning_target(reward, discount, q_t)
     err = losses.td_error(q_tm1, batch["action"], target)
     per_item = losses.huber(err) if kind == "huber" else 0.5 * err**2
     # A batch env's reset steps (Atari) are stored with mask 0: they weigh nothing.
@@ -182,7 +187,8 @@ def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | No
         batch, q_t = xs
         grads, metrics = jax.grad(dqn_loss, argnums=1, has_aux=True)(
             q_net, params, target_params, batch, config.double, config.loss,
-            stacked=config.stacked_forward and not image, q_t=q_t
+            stacked=config.stacked_forward and not image, q_t=q_t,
+            reward_scale=hp.get("reward_scale", 1.0)
         )
         params, opt_state = apply_gradients(tx(hp), grads, opt_state, params, hp["lr"])
         return (params, opt_state, target_params, hp), metrics
