@@ -241,6 +241,16 @@ def resolved_config(run: RunConfig, algo_cfg) -> dict:
     return d
 
 
+def write_config(out_dir: str, run: RunConfig, algo_cfg) -> None:
+    """config.json, written whole or not at all: what `--config`, `--resume` and
+    `python -m jaxrl.evaluate` read back."""
+    os.makedirs(out_dir, exist_ok=True)
+    tmp = os.path.join(out_dir, "config.json.tmp")
+    with open(tmp, "w") as f:
+        json.dump(resolved_config(run, algo_cfg), f, indent=2)
+    os.replace(tmp, os.path.join(out_dir, "config.json"))
+
+
 def prepare_out_dir(run: RunConfig) -> str:
     out = run.out or os.path.join(
         "runs", f"{run.env.replace('/', '-').replace(':', '-')}_{run.algo}_"
@@ -402,7 +412,8 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
     kept = None
     metrics_csv = os.path.join(out_dir, "metrics.csv") if out_dir else None
     if out_dir and main_process:  # rows after the checkpoint (a crash) are replayed, not doubled
-        os.makedirs(out_dir, exist_ok=True)
+        if not os.path.exists(os.path.join(out_dir, "config.json")):  # a script's run folder
+            write_config(out_dir, run, algo_cfg)
         truncate_metrics(metrics_csv, start_chunk)
     if out_dir and start_chunk and os.path.exists(metrics_csv):
         kept = read_metrics(metrics_csv)
@@ -479,6 +490,10 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
         "eval_return_per_seed": [round(float(x), 3) for x in returns.mean(axis=1)],
         "eval_success_rate_per_seed": None if success is None
         else [round(float(x), 4) for x in np.asarray(success).mean(axis=1)],
+        # Greedy episodes that ran to the episode limit (a lander that hovers, a CartPole that
+        # balances): neither ended by the env nor a success unless the env says so.
+        "eval_time_limit_rate_per_seed": [
+            round(float(x), 4) for x in (~np.asarray(result.terminated, bool)).mean(axis=1)],
         **training_success.summary(),
     }
     if run.sweep:
@@ -586,11 +601,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"jaxrl.train: error: {e}", file=sys.stderr)
         return 2
     if not extra["resume"] and main_process:
-        os.makedirs(out_dir, exist_ok=True)
-        tmp = os.path.join(out_dir, "config.json.tmp")
-        with open(tmp, "w") as f:
-            json.dump(resolved_config(run, algo_cfg), f, indent=2)
-        os.replace(tmp, os.path.join(out_dir, "config.json"))
+        write_config(out_dir, run, algo_cfg)
     from jaxrl.checkpoint import DiskSpaceError
 
     try:

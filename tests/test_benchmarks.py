@@ -110,6 +110,7 @@ def test_landers_splits_a_sweep_into_one_row_per_member():
                                           "return_sum": e * np.array([0, 0, 0, 250.0])})]
     summary = {"history": history, "eval_return_per_seed": [10.0, 30.0, 100.0, 260.0],
                "eval_success_rate_per_seed": [0.0, 0.1, 0.5, 1.0],
+               "eval_time_limit_rate_per_seed": [1.0, 0.9, 0.2, 0.0],
                "sweep": [{"lr": 1e-3, "eval_return_mean": 20.0}, {"lr": 3e-4}],
                "env_steps_per_seed": 5000, "stopped_by_time_limit": True,
                "train_seconds": 12.0, "compile_seconds": 2.0}
@@ -117,6 +118,7 @@ def test_landers_splits_a_sweep_into_one_row_per_member():
     assert a["sweep"] == {"lr": 1e-3} and b["sweep"] == {"lr": 3e-4}
     assert a["eval_return_per_seed"] == [10.0, 30.0] and b["eval_return_median"] == 180.0
     assert a["successes_per_seed"] == [0, 1] and b["successes_median"] == 7.5
+    assert a["at_time_limit_per_seed"] == [10, 9] and b["at_time_limit_median"] == 1.0
     assert (a["seeds_solved"], b["seeds_solved"]) == (0, 1) and b["steps_to_solve_median"] == 5000
     assert a["train_s_without_compile"] == 10.0 and a["stopped_by_time_limit"]
 

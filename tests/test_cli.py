@@ -29,6 +29,10 @@ def test_default_run_solves_cartpole_and_writes_the_run_folder(tmp_path):
     assert summary["algo"] == "ppo" and summary["env"] == "CartPole-v1"
     assert summary["compiles"] == 1
     assert summary["eval_return_mean"] >= 475, summary
+    # Each greedy episode that balanced for all 500 steps ran to the limit; one that scored
+    # less fell (terminated): the rate and the returns must agree.
+    (at_limit,) = summary["eval_time_limit_rate_per_seed"]
+    assert at_limit >= 0.5 and at_limit <= summary["eval_return_mean"] / 500
     # The training-time success report (CartPole: an episode that reaches 500 steps).
     (first,) = summary["train_first_success_episode_per_seed"]
     (ratio,) = summary["train_success_ratio_first_100_per_seed"]

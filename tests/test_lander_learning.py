@@ -35,5 +35,11 @@ def test_dqn_beats_a_random_policy_on_each_lander(env_id, tmp_path):
     assert row["env"] == env_id and row["seeds"] == 1 and row["env_steps_per_seed"] >= 30_000
     assert len(row["successes_per_seed"]) == 1 and row["train_s_with_compile"] > 0
     assert (tmp_path / f"{env_id}_dqn" / "metrics.csv").exists()
+    # The script's run folder is a run folder: its config re-creates the run (for --config,
+    # --resume and `python -m jaxrl.evaluate`).
+    from jaxrl.train import parse_args
+
+    run, cfg, _ = parse_args(["--config", str(tmp_path / f"{env_id}_dqn" / "config.json")])
+    assert (run.algo, run.env, run.total_steps, cfg.num_envs) == ("dqn", env_id, 30_000, 8)
     assert (tmp_path / "landers.json").exists()
     assert row["eval_return_mean"] >= RANDOM_POLICY_RETURN[env_id] + MARGIN, row
