@@ -5,12 +5,13 @@ Columns: training episodes (and env steps) until the moving average of the train
 at least the last 100 episodes first reached the solve line (200 for LunarLander, gymnasium's
 threshold; 100 for the Mars lander: a landing pays +150, so 100 needs most episodes to land),
 measured at chunk granularity (the loop reports each chunk's finished episodes and their mean
-return); successes out of the evaluation episodes (50) per seed (LunarLander: return >= 200; Mars: landed, the spec's
-rule); the evaluation episodes still flying at the episode limit ("at limit": a lander that
-hovers rather than lands); the greedy return (each seed's mean, median over seeds); wall-clock
-with and without compile. Each run's folder (metrics.csv, learning_curve.png, with --gif a landing.gif of the best
-seed) is written under --out. A `--sweep` in --extra vmaps the grid into the same batch and gives
-one row per member.
+return); successes out of the evaluation episodes (50) per seed (LunarLander: return >= 200;
+Mars: landed, the spec's rule); the evaluation episodes still flying at the episode limit ("at
+limit": a lander that hovers rather than lands); the greedy return (each seed's mean, median
+over seeds); wall-clock with and without compile. Each run's folder (config.json, metrics.csv,
+learning_curve.png, with --gif a landing.gif of the best seed) is written under --out; `python
+-m jaxrl.evaluate FOLDER` evaluates it again. A `--sweep` in --extra vmaps the grid into the
+same batch and gives one row per member.
 
     python benchmarks/landers.py --seeds 8 --out $OUT/landers --json $OUT/landers.json
     python benchmarks/landers.py --quick        # a CPU smoke run

@@ -6,10 +6,10 @@ import tempfile
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 sys.path.insert(0, os.path.dirname(__file__))
 
-# One XLA compile per distinct program for the whole session. Many tests build the same program
-# from fresh closures, and every CLI test that crashes, resumes or evaluates a run starts a new
-# process that compiles again what an earlier one did; jax's persistent cache keys on the lowered
-# program (and jax's version and flags), so a hit is the same executable, never a stale one. The
+# One XLA compile per distinct program for the whole session. A test that builds a program again
+# (in a fresh closure, or in a CLI subprocess that resumes or evaluates a run an earlier process
+# trained) gets the executable from the cache (~70 s of the suite). jax's persistent cache keys
+# on the lowered program (and jax's version and flags), so a hit is the same executable. The
 # folder is new for each session (made here, in the controller, before pytest-xdist starts its
 # workers, which inherit it; subprocesses inherit it too) and removed at the end. Tracing and
 # lowering still run every time, so the tests that count traces ("compiles once") are unchanged.

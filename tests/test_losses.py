@@ -166,8 +166,10 @@ def test_dqn_loss_with_a_reward_scale_by_hand():
     batch = {"obs": jnp.stack([s0, s0]), "next_obs": jnp.stack([s1, s1]),
              "action": jnp.array([1, 1]), "reward": jnp.array([150.0, -200.0]),
              "discount": jnp.array([0.5, 0.0])}
-    loss = lambda scale, kind: float(dqn_loss(_TableQ, table, table, batch, False, kind,  # noqa: E731
-                                              reward_scale=scale)[0])
+
+    def loss(scale, kind):
+        return float(dqn_loss(_TableQ, table, table, batch, False, kind, reward_scale=scale)[0])
+
     # Unscaled: targets 150 + 0.5*4 = 152 and -200; errors 151 and -201, both in Huber's linear
     # part: (150.5 + 200.5) / 2.
     assert loss(1.0, "huber") == pytest.approx((150.5 + 200.5) / 2)
