@@ -297,7 +297,8 @@ def _validate(run: RunConfig, algo_cfg, env, env_params) -> None:
         if isinstance(value, float):
             if value != value or value in (float("inf"), float("-inf")):
                 raise ConfigError(f"{flag} must be finite, got {value}")
-            if f.name in ("lr", "actor_lr", "critic_lr", "max_grad_norm") and value <= 0:
+            if f.name in ("lr", "actor_lr", "critic_lr", "max_grad_norm", "reward_scale") \
+                    and value <= 0:
                 raise ConfigError(f"{flag} must be > 0, got {value}")
             if f.name == "gamma" and not 0.0 < value <= 1.0:
                 raise ConfigError(f"{flag} must be in (0, 1], got {value}")

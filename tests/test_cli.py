@@ -126,6 +126,7 @@ BAD = [
     ["--gamma", "nan"],
     ["--lr", "inf"],
     ["--max-grad-norm", "0"],
+    ["--algo", "dqn", "--reward-scale", "0"],
     ["--clip-eps", "-0.2"],
     ["--hidden", ""],
     ["--algo", "a3c", "--num-actors", "0"],

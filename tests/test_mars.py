@@ -21,6 +21,8 @@ from jaxrl.success import success_fn
 FAST = dict(velocity_iterations=30, position_iterations=10)
 PARAMS = mars.MarsLanderParams(**FAST)
 KEYS = jax.random.split(jax.random.key(0), 1000)
+# One compiled step for every test here: params are an argument (their leaves traced).
+STEP = jax.jit(mars.MarsLander().step_env)
 
 
 @functools.cache
@@ -76,9 +78,8 @@ def test_reset_observes_the_flag_and_free_fall_follows_gravity():
     # falls with vy = g t (the leg motors' forces are internal), no drag.
     params = PARAMS.replace(initial_random=0.0)
     obs0, st = jax.jit(env.reset)(KEYS[0], params)
-    step = jax.jit(lambda s, k: env.step_env(k, s, jnp.int32(0), params))
     for k in jax.random.split(KEYS[1], 20):
-        obs1, st, _, term, _ = step(st, k)
+        obs1, st, _, term, _ = STEP(k, st, jnp.int32(0), params)
         assert not term
     m = np.array([scene.hull_mass, scene.leg_mass, scene.leg_mass])
     vy = float(m @ np.asarray(st.physics.bodies.v[:, 1]) / m.sum())
@@ -88,7 +89,7 @@ def test_reset_observes_the_flag_and_free_fall_follows_gravity():
 def batch_runs(continuous: bool, n_heuristic: int, n_random: int, roughness: float):
     """One compiled batch: the retargeted heuristic on n_heuristic episodes, uniform random actions
     on n_random; it stops when every episode has ended. Returns per episode: return, length,
-    final reward and the ending's info."""
+    final reward and the ending's info, then the final observations and states."""
     env = mars.MarsLanderContinuous() if continuous else mars.MarsLander()
     params = PARAMS.replace(roughness=roughness)
     space = env.action_space(params)
@@ -122,17 +123,22 @@ def batch_runs(continuous: bool, n_heuristic: int, n_random: int, roughness: flo
                     jnp.where(live, r, last), ending)
 
         carry = jax.lax.while_loop(lambda c: ~jnp.all(c[3]), body, init)
-        return carry[4:]
+        return carry[4:], carry[1:3]
 
-    out = run(jax.random.split(jax.random.key(7), 1))
-    return jax.tree.map(np.asarray, out), n_heuristic
+    out, final = run(jax.random.split(jax.random.key(7), 1))
+    return jax.tree.map(np.asarray, out), n_heuristic, final
+
+
+@functools.cache
+def flat_batch():
+    return batch_runs(False, 200, 1000, roughness=0.0)
 
 
 def test_heuristic_lands_on_flat_ground_and_random_actions_almost_never_land():
-    (ret, length, last, ending), n = batch_runs(False, 200, 1000, roughness=0.0)
+    (ret, length, last, ending), n, (obs, _) = flat_batch()
     landed = ending["landed"]
     h, r = slice(0, n), slice(n, None)
-    assert landed[h].mean() > 0.5, landed[h].mean()  # measured 0.76 (see RESULTS.md)
+    assert landed[h].mean() > 0.5, landed[h].mean()  # measured 0.785 (see RESULTS.md)
     assert landed[r].mean() < 0.02 and ret[r].mean() < ret[h].mean() - 300  # measured 0 of 1000
     # Terminal rewards replace the shaping: +150 for a landing, -200 for a crash or leaving.
     np.testing.assert_array_equal(last[landed], 150.0)
@@ -146,10 +152,38 @@ def test_heuristic_lands_on_flat_ground_and_random_actions_almost_never_land():
     rule = success_fn("MarsLander-v0", 1000)
     terminated = landed | bad | ending["asleep_elsewhere"]
     np.testing.assert_array_equal(np.asarray(rule(ret, length, terminated, last)), landed)
+    # At rest on the pad the observation's y reads ~0, as LunarLander's does, so the +0.5 zone
+    # (distance <= 0.05) is the landing zone (|x| <= 0.05).
+    y = np.asarray(obs)[landed, 1]
+    assert np.abs(y).max() < 0.003, np.abs(y).max()
+    assert (np.abs(np.asarray(obs)[landed, 0]) <= 0.05).all()
+
+
+def test_a_lander_asleep_off_the_flag_ends_the_episode_or_sleeps_on_until_an_engine_wakes_it():
+    (_, _, _, ending), _, (_, states) = flat_batch()
+    i = int(np.argmax(ending["landed"]))
+    assert ending["landed"][i]
+    asleep = jax.tree.map(lambda x: x[i], states)
+    assert not bool(asleep.physics.awake)
+    # The same resting lander with the flag 3 m away: asleep outside the landing zone and the
+    # 1 m ring, so paid -0.1 per step.
+    off = asleep.replace(flag=asleep.flag + jnp.array([3.0, 0.0]),
+                         prev_shaping=jnp.float32(0.0))
+    ends, stays = PARAMS.replace(roughness=0.0), PARAMS.replace(roughness=0.0, sleep_ends_episode=False)
+    _, s1, _, term, info = STEP(KEYS[0], off, jnp.int32(0), ends)
+    assert bool(term) and bool(info["asleep_elsewhere"]) and not bool(info["landed"])
+    _, s1, _, term, info = STEP(KEYS[0], off, jnp.int32(0), stays)
+    assert not bool(term) and bool(info["asleep_elsewhere"])
+    _, s2, r, term, _ = STEP(KEYS[1], s1, jnp.int32(0), stays)  # shaping unchanged asleep
+    assert not bool(term) and float(r) == pytest.approx(-0.1, abs=1e-6)
+    jax.tree.map(np.testing.assert_array_equal, s2.physics, off.physics)
+    # The main engine's impulse wakes it (Box2D's wake=True) and lifts the hull.
+    _, s3, r, term, _ = STEP(KEYS[2], s2, jnp.int32(2), stays)
+    assert bool(s3.physics.awake) and float(s3.physics.bodies.v[0, 1]) > 0.0 and not bool(term)
 
 
 def test_continuous_heuristic_lands_on_rough_ground_sometimes():
-    (ret, length, last, ending), _ = batch_runs(True, 100, 0, roughness=1.0)
+    (ret, length, last, ending), _, _ = batch_runs(True, 100, 0, roughness=1.0)
     # A heuristic blind to the terrain still lands often; hills between it and the flag crash it.
     assert 0.1 < ending["landed"].mean() < 0.95 and ending["crashed"].mean() < 0.3
 

@@ -218,7 +218,14 @@ class LunarLander(Env):
         # 2-5. Engines: impulses change the hull's velocity before the world step.
         m_power, s_power, v0, w0 = self._engines(scene, bodies, action, dispersion, params)
         bodies = bodies.replace(v=bodies.v.at[0].set(v0), w=bodies.w.at[0].set(w0))
-        physics = state.physics.replace(bodies=bodies)
+        # ApplyLinearImpulse(..., wake=True): a fired engine wakes a sleeping island, and
+        # b2Body::SetAwake zeroes its sleep timers. LunarLander ends on sleep, so only a lander
+        # that sleeps on (MarsLander with sleep_ends_episode=False) ever wakes.
+        fired = (m_power > 0.0) | (s_power > 0.0)
+        wake = fired & ~state.physics.awake
+        physics = state.physics.replace(
+            bodies=bodies, awake=state.physics.awake | fired,
+            sleep_time=jnp.where(wake, 0.0, state.physics.sleep_time))
         # 6. world.Step.
         physics, events = ph.world_step(scene, physics, terrain, force, turbulence, params,
                                         state.legs_contact, contacts=contacts)

@@ -7,7 +7,8 @@ What changes (../shared/specs/mars_lander.md), all of it params, one solver for 
 - **a less stable lander**: a taller hull (centre of mass 0.31 m above the origin instead of
   0.10), legs closer together and closer to vertical;
 - **stronger engines** (main 20 instead of 13, side 1.0 instead of 0.6; thrust/weight 2.1);
-- **the observation** is LunarLander's with x and y measured from the flag; `lookahead` > 0
+- **the observation** is LunarLander's with x and y measured from the flag (y from the height at
+  which this lander rests on the pad, so it reads ~0 there as LunarLander's does); `lookahead` > 0
   appends the terrain height at that many points ahead of the lander (relative to its height).
 
 Reward, the spec's list read as a potential-based shaping plus per-step and terminal terms (the
@@ -19,7 +20,9 @@ observation's normalised units; d = the distance to the flag, sqrt(s0^2 + s1^2))
     landed: +150, terminal.
 **Landed** means: both legs touching the ground (Box2D's IsTouching, not the contact flags), no hull contact, the island asleep by Box2D's rule (all
 bodies below 0.01 m/s and 2 deg/s for 0.5 s) and |x - flag_x| <= 0.05 (normalised: 0.5 m). Falling
-asleep anywhere else ends the episode with no bonus.
+asleep anywhere else ends the episode with no bonus (`sleep_ends_episode`, the default), or, with
+`sleep_ends_episode=False`, leaves the lander asleep where it is, paid the per-step zone reward,
+until an engine wakes it (Box2D's impulses wake a sleeping body).
 """
 
 from __future__ import annotations
@@ -58,6 +61,14 @@ class MarsLanderParams(LunarLanderParams):
     lookahead: int = static(default=0)  # terrain heights appended to the observation
     lookahead_spacing: float = static(default=1.0)  # metres between look-ahead samples
     two_flags: bool = static(default=False)  # one flag, at the target
+    # The hull origin's height above the pad when the lander rests on it (measured on flat ground;
+    # LunarLander's leg_down / scale, 0.60 m, is its own). The observation's y is measured from
+    # there, so it reads ~0 on the pad as LunarLander's does, and the +0.5 zone (d <= 0.05) is the
+    # 0.5 m landing zone. From leg_down / scale it read 0.036 at rest: a 0.3 m zone.
+    rest_height: float = static(default=0.84)
+    # True: falling asleep outside the landing zone ends the episode with no bonus. False: the
+    # lander sleeps there (earning the zone's per-step reward) until an engine wakes it.
+    sleep_ends_episode: bool = True  # a leaf: both settings share one compiled step
 
 
 def mars_terrain(key, params):
@@ -112,7 +123,7 @@ class MarsLander(LunarLander):
         half_w, half_h = params.width / 2, params.height / 2
         obs = [
             (px - state.flag[0]) / half_w,
-            (py - (state.flag[1] + params.leg_down / params.scale)) / half_h,
+            (py - (state.flag[1] + params.rest_height)) / half_h,
             b.v[0, 0] * half_w / params.fps,
             b.v[0, 1] * half_h / params.fps,
             b.a[0],
@@ -154,7 +165,8 @@ class MarsLander(LunarLander):
         reward = jnp.where(landed, 150.0, reward)
         info = {"landed": landed, "crashed": state.game_over, "out_of_bounds": out,
                 "asleep_elsewhere": asleep & ~landed}
-        return reward, crashed | asleep, shaping, info
+        stop = jnp.where(params.sleep_ends_episode, asleep, landed)
+        return reward, crashed | stop, shaping, info
 
 
 class MarsLanderContinuous(MarsLander):
