@@ -5,8 +5,10 @@ DQN at its default config (spelled out, so that a lander preset tuned for longer
 change it), 8 envs, one seed, 30k env steps, the full solver (about 80 s here, compile included). The random policies' mean returns were measured with
 `jaxrl.evaluate.run_episodes` over 64 episodes of uniform random actions (standard error about
 14): LunarLander-v3 -176 (the suite checks our random-policy statistics against Box2D's in
-test_lander.py), MarsLander-v0 -234. Measured after training (16 greedy episodes):
-LunarLander-v3 +92, MarsLander-v0 +27, so both pass the margin of 150 by more than 100.
+test_lander.py), MarsLander-v0 -234 (measured before the Mars observation's y moved to the
+resting height, which shifts an episode's shaping by at most 150 x 0.036 = 5.4). Measured after
+training (16 greedy episodes): LunarLander-v3 +92, MarsLander-v0 +182 (+27 before that change),
+so both pass the margin of 150 by more than 100.
 """
 
 import os
