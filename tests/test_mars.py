@@ -169,8 +169,9 @@ def test_a_lander_asleep_off_the_flag_ends_the_episode_or_sleeps_on_until_an_eng
     # 1 m ring, so paid -0.1 per step.
     off = asleep.replace(flag=asleep.flag + jnp.array([3.0, 0.0]),
                          prev_shaping=jnp.float32(0.0))
-    ends, stays = PARAMS.replace(roughness=0.0), PARAMS.replace(roughness=0.0, sleep_ends_episode=False)
-    _, s1, _, term, info = STEP(KEYS[0], off, jnp.int32(0), ends)
+    ends = PARAMS.replace(roughness=0.0)
+    stays = ends.replace(sleep_ends_episode=False)
+    _, _, _, term, info = STEP(KEYS[0], off, jnp.int32(0), ends)
     assert bool(term) and bool(info["asleep_elsewhere"]) and not bool(info["landed"])
     _, s1, _, term, info = STEP(KEYS[0], off, jnp.int32(0), stays)
     assert not bool(term) and bool(info["asleep_elsewhere"])
