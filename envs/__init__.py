@@ -15,6 +15,9 @@ import dataclasses
 import functools
 from collections.abc import Callable
 
+import jax
+import numpy as np
+
 from envs.core import Box, Discrete, Env, EnvParams, EnvState, Space
 from jaxrl._platform import avoid_cpu_deadlock as _avoid_cpu_deadlock
 
@@ -36,7 +39,9 @@ def list_envs() -> list[str]:
 def make(env_id: str, **param_overrides) -> tuple[Env, EnvParams]:
     """Build a registered environment and its params, with some params overridden.
 
-    Raises a one-line ValueError naming the valid choices for an unknown id or param name.
+    Raises a one-line ValueError naming the valid choices for an unknown id or param name, or
+    naming the expected kind for a value of the wrong kind (text for a number, a number for a
+    flag).
     """
     if env_id not in _REGISTRY:
         raise ValueError(f"unknown env {env_id!r}; choose one of: {', '.join(list_envs())}")
@@ -48,7 +53,24 @@ def make(env_id: str, **param_overrides) -> tuple[Env, EnvParams]:
         raise ValueError(
             f"unknown param {unknown[0]!r} for {env_id}; valid params: {', '.join(valid)}"
         )
+    for name, value in param_overrides.items():
+        _check_kind(env_id, name, getattr(params, name), value)
     return env, params.replace(**param_overrides)
+
+
+def _check_kind(env_id: str, name: str, default, value) -> None:
+    """A bool for a bool param and a number for a numeric one (arrays pass: a batch of params)."""
+    if isinstance(value, (np.ndarray, jax.Array)):
+        return
+    if isinstance(default, bool):
+        ok, kind = isinstance(value, (bool, np.bool_)), "true or false"
+    elif isinstance(default, (int, float)):
+        ok = isinstance(value, (int, float, np.number)) and not isinstance(value, (bool, np.bool_))
+        kind = "a number"
+    else:
+        return
+    if not ok:
+        raise ValueError(f"param {name!r} of {env_id} must be {kind}, got {value!r}")
 
 
 def _register_builtin() -> None:

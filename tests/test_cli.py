@@ -127,6 +127,7 @@ BAD = [
     ["--lr", "inf"],
     ["--max-grad-norm", "0"],
     ["--algo", "dqn", "--reward-scale", "0"],
+    ["--env", "MarsLander-v0", "--env-param", "sleep_ends_episode=maybe"],
     ["--clip-eps", "-0.2"],
     ["--hidden", ""],
     ["--algo", "a3c", "--num-actors", "0"],

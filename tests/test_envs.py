@@ -170,6 +170,16 @@ def test_make_rejects_unknown_ids_and_params_with_the_valid_choices():
     assert "\n" not in str(e.value)
     with pytest.raises(ValueError, match="gravity"):
         envs.make("CartPole-v1", gravityy=9.8)
+    # A value of the wrong kind (the CLI's --env-param hands text on when it is no number or
+    # true/false) is refused by name, before anything runs; arrays (a batch of params) pass.
+    with pytest.raises(ValueError, match="'gravity' of CartPole-v1 must be a number, got 'abc'"):
+        envs.make("CartPole-v1", gravity="abc")
+    with pytest.raises(ValueError, match="'sleep_ends_episode' of MarsLander-v0 must be true or"):
+        envs.make("MarsLander-v0", sleep_ends_episode="maybe")
+    with pytest.raises(ValueError, match="'enable_wind' of LunarLander-v3 must be true or false"):
+        envs.make("LunarLander-v3", enable_wind=1)
+    _, params = envs.make("CartPole-v1", gravity=10, length=np.array([0.5, 0.6]))
+    assert params.gravity == 10 and params.length.shape == (2,)
 
 
 def test_make_overrides_params():
