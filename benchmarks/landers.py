@@ -7,10 +7,11 @@ threshold; 100 for the Mars lander: a landing pays +150, so 100 needs most episo
 measured at chunk granularity (the loop reports each chunk's finished episodes and their mean
 return); successes out of the evaluation episodes (50) per seed (LunarLander: return >= 200;
 Mars: landed, the spec's rule); the evaluation episodes still flying at the episode limit ("at
-limit": a lander that hovers rather than lands); the greedy return (each seed's mean, median
-over seeds); wall-clock with and without compile. Each run's folder (config.json, metrics.csv,
-learning_curve.png, with --gif a landing.gif of the best seed) is written under --out; `python
--m jaxrl.evaluate FOLDER` evaluates it again. A `--sweep` in --extra vmaps the grid into the
+limit": a lander that hovers rather than lands) and those that crashed (hull contact or out of
+frame; the rest came to rest off the flag: the JSON's `endings_per_seed` has all four); the
+greedy return (each seed's mean, median over seeds); wall-clock with and without compile. Each
+run's folder (config.json, metrics.csv, learning_curve.png, with --gif a landing.gif of the best
+seed) is written under --out; `python -m jaxrl.evaluate FOLDER` evaluates it again. A `--sweep` in --extra vmaps the grid into the
 same batch and gives one row per member.
 
     python benchmarks/landers.py --seeds 8 --out $OUT/landers --json $OUT/landers.json
@@ -75,6 +76,7 @@ def member_rows(summary, algo, env_id, seeds, eval_episodes):
     returns = summary["eval_return_per_seed"]
     success = summary["eval_success_rate_per_seed"] or [float("nan")] * len(returns)
     at_limit = summary["eval_time_limit_rate_per_seed"]
+    endings = summary.get("eval_endings_per_seed") or {}
     rows = []
     for i, member in enumerate(summary.get("sweep") or [{}]):
         part = slice(i * seeds, (i + 1) * seeds)
@@ -94,6 +96,11 @@ def member_rows(summary, algo, env_id, seeds, eval_episodes):
             # Greedy episodes still flying at the episode limit: a lander that hovers.
             "at_time_limit_per_seed": [round(x * eval_episodes) for x in at_limit[part]],
             "at_time_limit_median": float(np.median(at_limit[part]) * eval_episodes),
+            # How every evaluation episode ended (landed, crashed, asleep off the flag, time limit).
+            "endings_per_seed": {name: [round(x * eval_episodes) for x in r[part]]
+                                 for name, r in endings.items()},
+            "crashed_median": float(np.median(endings["crashed"][part]) * eval_episodes)
+            if endings else None,
             "eval_return_median": float(np.median(returns[part])),
             "eval_return_mean": float(np.mean(returns[part])),
             "eval_return_per_seed": returns[part],
@@ -175,7 +182,7 @@ def main(argv=None):
     print(f"device: {device}; {args.seeds} seeds per run; {args.eval_episodes} greedy episodes per "
           "seed; medians over seeds")
     print(f"{'run':<30}{'solved':>7}{'episodes':>10}{'env steps':>11}{'successes':>13}"
-          f"{'at limit':>9}{'return':>8}{'train s':>9}{'no compile':>11}")
+          f"{'crashed':>8}{'at limit':>9}{'return':>8}{'train s':>9}{'no compile':>11}")
     rows = []
     for algo, env_id in runs:
         for r in run_one(algo, env_id, args.seeds, args.out, args.total_steps, extra,
@@ -185,7 +192,7 @@ def main(argv=None):
             print(f"{name:<30}{r['seeds_solved']:>4}/{args.seeds:<2}"
                   f"{_f(r['episodes_to_solve_median'], '.0f'):>10}"
                   f"{_f(r['steps_to_solve_median'], '.3g'):>11}{r['successes_median']:>13.1f}"
-                  f"{r['at_time_limit_median']:>9.1f}"
+                  f"{_f(r['crashed_median'], '.1f'):>8}{r['at_time_limit_median']:>9.1f}"
                   f"{r['eval_return_median']:>8.1f}{r['train_s_with_compile']:>9.1f}"
                   f"{r['train_s_without_compile']:>11.1f}", flush=True)
         write_json(args.json, {"device": device, "rows": rows})

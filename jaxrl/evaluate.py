@@ -7,11 +7,12 @@ import functools
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from envs.core import Env, EnvParams
 from envs.wrappers import ClipAction
-from jaxrl.success import success_fn
+from jaxrl.success import endings_fn, success_fn
 
 
 @struct.dataclass
@@ -27,6 +28,30 @@ def success(env_id: str, result: EpisodeResult, max_steps: int):
     fn = success_fn(env_id, max_steps)
     return None if fn is None else fn(result.returns, result.lengths, result.terminated,
                                         result.last_reward)
+
+
+def endings(env_id: str, result: EpisodeResult):
+    """Per-episode ending flags `{name: bool array}` under the env's rules (None if it has
+    none): each episode is in exactly one (`jaxrl.success.endings_fn`)."""
+    rules = endings_fn(env_id)
+    if rules is None:
+        return None
+    args = (result.returns, result.lengths, result.terminated, result.last_reward)
+    return {name: rule(*args) for name, rule in rules.items()}
+
+
+def ending_rates(env_id: str, result: EpisodeResult):
+    """`{name: [rate per seed]}` of a [seeds, episodes] result (None for envs without endings)."""
+    flags = endings(env_id, result)
+    if flags is None:
+        return None
+    return {name: [round(float(x), 4) for x in np.asarray(f).mean(axis=-1)]
+            for name, f in flags.items()}
+
+
+def format_endings(rates) -> str:
+    """`ending_rates` as one line, means over seeds: "landed 59%, crashed 22%, ..."."""
+    return ", ".join(f"{name.replace('_', ' ')} {np.mean(r):.0%}" for name, r in rates.items())
 
 
 def run_episodes(env: Env, env_params: EnvParams, act, policy_params, key, num_episodes: int,
@@ -246,10 +271,13 @@ def main(argv=None) -> int:
               "return_mean": float(returns.mean()),
               "return_per_seed": [round(float(x), 3) for x in returns.mean(1)],
               "success_rate_per_seed": None if ok is None
-              else [round(float(x), 4) for x in np.asarray(ok).mean(1)]}
+              else [round(float(x), 4) for x in np.asarray(ok).mean(1)],
+              "endings_per_seed": ending_rates(run.env, result)}
     print(f"{run.algo} on {run.env}, {os.path.basename(saved[-1])}: greedy return "
           f"{returns.mean():.2f} (per seed {report['return_per_seed']})"
           + ("" if ok is None else f", success rate {float(np.asarray(ok).mean()):.3f}"))
+    if report["endings_per_seed"]:
+        print("endings: " + format_endings(report["endings_per_seed"]))
     if not args.no_gif and can_render(run.env):
         path, ret, length = save_episode_gif(
             run.env, s.env, s.env_params, s.algo, states, args.seed_index,

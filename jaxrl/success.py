@@ -31,3 +31,36 @@ def success_fn(env_id: str, max_steps):
 
 
 MARS_LANDING_BONUS = 150.0  # envs/lander/mars.py: the reward of a landed terminal step
+MARS_CRASH_PENALTY = -200.0  # envs/lander/mars.py: hull contact or out of frame, terminal
+LUNAR_LANDING_BONUS, LUNAR_CRASH_PENALTY = 100.0, -100.0  # envs/lander/lunar_lander.py
+
+
+def endings_fn(env_id: str):
+    """How an episode ended, for the landers: `{name: f(episode_return, episode_length,
+    terminated, last_reward) -> bool array}`, rules that split every episode into exactly one
+    of them (None for other envs). Each lander pays a fixed reward on its terminal step, so the
+    final reward names the ending without more state:
+
+      landed          terminated with the landing bonus (Mars: +150; LunarLander: +100)
+      crashed         terminated with the crash penalty: hull contact or out of frame
+                      (Mars: -200; LunarLander: -100)
+      asleep_off_flag Mars only: came to rest, legs down or not, away from the flag
+      time_limit      still flying at the episode limit (a lander that hovers)
+    """
+    if env_id in ("LunarLander-v3", "LunarLanderContinuous-v3"):
+        bonus, penalty = LUNAR_LANDING_BONUS, LUNAR_CRASH_PENALTY
+    elif env_id in ("MarsLander-v0", "MarsLanderContinuous-v0"):
+        bonus, penalty = MARS_LANDING_BONUS, MARS_CRASH_PENALTY
+    else:
+        return None
+    rules = {
+        "landed": lambda ret, length, term, last: term & (last == bonus),
+        "crashed": lambda ret, length, term, last: term & (last == penalty),
+        "asleep_off_flag": lambda ret, length, term, last:
+            term & (last != bonus) & (last != penalty),
+        "time_limit": lambda ret, length, term, last: ~term,
+    }
+    if env_id.startswith("LunarLander"):
+        # LunarLander's rest is its landing (+100 wherever it rests): no third terminal ending.
+        del rules["asleep_off_flag"]
+    return rules

@@ -494,6 +494,9 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
         # balances): neither ended by the env nor a success unless the env says so.
         "eval_time_limit_rate_per_seed": [
             round(float(x), 4) for x in (~np.asarray(result.terminated, bool)).mean(axis=1)],
+        # How the greedy episodes ended, for envs that name their endings (the landers: landed,
+        # crashed, asleep off the flag, time limit): where a lander that misses goes wrong.
+        "eval_endings_per_seed": evaluate.ending_rates(run.env, result),
         **training_success.summary(),
     }
     if run.sweep:
@@ -544,6 +547,10 @@ def report(summary: dict, out_dir: str | None) -> None:
     if summary["eval_success_rate_per_seed"] is not None:
         line += f", success rate {np.mean(summary['eval_success_rate_per_seed']):.0%}"
     print(line)
+    if summary.get("eval_endings_per_seed"):
+        from jaxrl.evaluate import format_endings
+
+        print(f"endings: {format_endings(summary['eval_endings_per_seed'])}")
     firsts = summary.get("train_first_success_episode_per_seed")
     if firsts is not None:
         hit = [f for f in firsts if f is not None]

@@ -111,6 +111,9 @@ def test_landers_splits_a_sweep_into_one_row_per_member():
     summary = {"history": history, "eval_return_per_seed": [10.0, 30.0, 100.0, 260.0],
                "eval_success_rate_per_seed": [0.0, 0.1, 0.5, 1.0],
                "eval_time_limit_rate_per_seed": [1.0, 0.9, 0.2, 0.0],
+               "eval_endings_per_seed": {"landed": [0.0, 0.1, 0.5, 1.0],
+                                         "crashed": [0.0, 0.0, 0.3, 0.0],
+                                         "time_limit": [1.0, 0.9, 0.2, 0.0]},
                "sweep": [{"lr": 1e-3, "eval_return_mean": 20.0}, {"lr": 3e-4}],
                "env_steps_per_seed": 5000, "stopped_by_time_limit": True,
                "train_seconds": 12.0, "compile_seconds": 2.0}
@@ -119,6 +122,8 @@ def test_landers_splits_a_sweep_into_one_row_per_member():
     assert a["eval_return_per_seed"] == [10.0, 30.0] and b["eval_return_median"] == 180.0
     assert a["successes_per_seed"] == [0, 1] and b["successes_median"] == 7.5
     assert a["at_time_limit_per_seed"] == [10, 9] and b["at_time_limit_median"] == 1.0
+    assert b["endings_per_seed"] == {"landed": [5, 10], "crashed": [3, 0], "time_limit": [2, 0]}
+    assert a["crashed_median"] == 0.0 and b["crashed_median"] == 1.5
     assert (a["seeds_solved"], b["seeds_solved"]) == (0, 1) and b["steps_to_solve_median"] == 5000
     assert a["train_s_without_compile"] == 10.0 and a["stopped_by_time_limit"]
 

@@ -51,3 +51,17 @@ def test_episodes_stop_early_and_equal_a_full_length_run():
     short = run_episodes(env, params, act, None, key, 8, greedy=False, max_steps=5)
     np.testing.assert_array_equal(np.asarray(short.lengths), 5)
     assert not np.any(np.asarray(short.terminated))
+
+
+def test_lunar_lander_endings_by_hand_and_none_for_other_envs():
+    from jaxrl.evaluate import EpisodeResult, ending_rates, format_endings
+
+    # Two seeds x three episodes: a landing (+100 last), a crash (-100 last), one at the limit.
+    term = np.array([[True, True, False], [True, True, True]])
+    last = np.array([[100.0, -100.0, 0.3], [100.0, 100.0, -100.0]])
+    result = EpisodeResult(np.zeros((2, 3)), np.full((2, 3), 10), term, last)
+    rates = ending_rates("LunarLander-v3", result)
+    assert rates == {"landed": [0.3333, 0.6667], "crashed": [0.3333, 0.3333],
+                     "time_limit": [0.3333, 0.0]}
+    assert format_endings(rates) == "landed 50%, crashed 33%, time limit 17%"
+    assert ending_rates("CartPole-v1", result) is None

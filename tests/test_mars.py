@@ -15,7 +15,7 @@ import pytest
 import envs
 from envs.lander import mars, physics as ph
 from envs.lander.lunar_lander import scene_of, terrain_x
-from jaxrl.success import success_fn
+from jaxrl.success import endings_fn, success_fn
 
 # The fast solver mode keeps the CPU runs short; the invariants do not depend on it.
 FAST = dict(velocity_iterations=30, position_iterations=10)
@@ -152,6 +152,15 @@ def test_heuristic_lands_on_flat_ground_and_random_actions_almost_never_land():
     rule = success_fn("MarsLander-v0", 1000)
     terminated = landed | bad | ending["asleep_elsewhere"]
     np.testing.assert_array_equal(np.asarray(rule(ret, length, terminated, last)), landed)
+    # The evaluation's endings, read from the final reward alone, are the env's own account.
+    got = {k: np.asarray(f(ret, length, terminated, last))
+           for k, f in endings_fn("MarsLander-v0").items()}
+    np.testing.assert_array_equal(got["landed"], landed)
+    np.testing.assert_array_equal(got["crashed"], bad & ~landed)
+    np.testing.assert_array_equal(got["asleep_off_flag"],
+                                  ending["asleep_elsewhere"] & ~bad & ~landed)
+    np.testing.assert_array_equal(got["time_limit"], ~terminated)
+    assert (sum(v.astype(int) for v in got.values()) == 1).all()
     # At rest on the pad the observation's y reads ~0, as LunarLander's does, so the +0.5 zone
     # (distance <= 0.05) is the landing zone (|x| <= 0.05).
     y = np.asarray(obs)[landed, 1]
