@@ -212,6 +212,19 @@ def test_lookahead_sees_the_terrain_ahead(lookahead):
     assert (np.asarray(obs[8:]) < 0).all()  # the ground is below the spawn
 
 
+def test_observe_rest_appends_the_sleep_timer_as_a_fraction_of_box2ds_half_second():
+    params = PARAMS.replace(observe_rest=True, lookahead=2)
+    env = mars.MarsLander()
+    obs, state = env.reset(KEYS[4], params)
+    assert env.observation_space(params).shape == obs.shape == (11,) and float(obs[-1]) == 0.0
+    plain = env.get_obs(state, PARAMS)
+    np.testing.assert_array_equal(np.asarray(obs[:8]), np.asarray(plain))
+    # The island's timer is its least quiet body's; it counts to Box2D's 0.5 s, then stays 1.
+    for timers, seen in (((0.3, 0.1, 0.4), 0.2), ((0.6, 0.5, 0.7), 1.0), ((0.9, 2.0, 0.9), 1.0)):
+        rest = state.replace(physics=state.physics.replace(sleep_time=jnp.array(timers)))
+        np.testing.assert_allclose(float(env.get_obs(rest, params)[-1]), seen, rtol=1e-6)
+
+
 def test_render_shows_one_flag_on_rough_ground():
     from envs.lander import render
 

@@ -9,7 +9,8 @@ What changes (../shared/specs/mars_lander.md), all of it params, one solver for 
 - **stronger engines** (main 20 instead of 13, side 1.0 instead of 0.6; thrust/weight 2.1);
 - **the observation** is LunarLander's with x and y measured from the flag (y from the height at
   which this lander rests on the pad, so it reads ~0 there as LunarLander's does); `lookahead` > 0
-  appends the terrain height at that many points ahead of the lander (relative to its height).
+  appends the terrain height at that many points ahead of the lander (relative to its height);
+  `observe_rest` appends the fraction of Box2D's 0.5 s sleep time the lander has been at rest.
 
 Reward, the spec's list read as a potential-based shaping plus per-step and terminal terms (the
 observation's normalised units; d = the distance to the flag, sqrt(s0^2 + s1^2)):
@@ -61,6 +62,10 @@ class MarsLanderParams(LunarLanderParams):
     lookahead: int = static(default=0)  # terrain heights appended to the observation
     lookahead_spacing: float = static(default=1.0)  # metres between look-ahead samples
     two_flags: bool = static(default=False)  # one flag, at the target
+    # True: append how long the lander has been at rest, as a fraction of Box2D's 0.5 s sleep
+    # time (0 in flight, 1 when it falls asleep). The landing rule counts on that hidden timer:
+    # without it, a lander standing on the flag cannot see how near it is to landing.
+    observe_rest: bool = static(default=False)
     # The hull origin's height above the pad when the lander rests on it (measured on flat ground;
     # LunarLander's leg_down / scale, 0.60 m, is its own). The observation's y is measured from
     # there, so it reads ~0 on the pad as LunarLander's does, and the +0.5 zone (d <= 0.05) is the
@@ -107,7 +112,7 @@ class MarsLander(LunarLander):
         return MarsLanderParams()
 
     def observation_space(self, params):
-        n = 8 + params.lookahead
+        n = 8 + params.lookahead + int(params.observe_rest)
         return Box(-jnp.inf, jnp.inf, (n,))
 
     def reset_env(self, key, params):
@@ -137,6 +142,8 @@ class MarsLander(LunarLander):
             xs = px + direction * params.lookahead_spacing * (1 + jnp.arange(params.lookahead))
             hs = jnp.interp(xs, terrain_x(params), state.terrain_y)
             obs.extend(list((hs - py) / half_h))
+        if params.observe_rest:
+            obs.append(jnp.minimum(jnp.min(state.physics.sleep_time) / ph.TIME_TO_SLEEP, 1.0))
         return jnp.stack(obs).astype(jnp.float32)
 
     def outcome(self, obs, state, m_power, s_power, params):
