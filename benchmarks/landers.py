@@ -11,8 +11,8 @@ limit": a lander that hovers rather than lands) and those that crashed (hull con
 frame; the rest came to rest off the flag: the JSON's `endings_per_seed` has all four); the
 greedy return (each seed's mean, median over seeds); wall-clock with and without compile. Each
 run's folder (config.json, metrics.csv, learning_curve.png, with --gif a landing.gif of the best
-seed) is written under --out; `python -m jaxrl.evaluate FOLDER` evaluates it again. A `--sweep` in --extra vmaps the grid into the
-same batch and gives one row per member.
+seed) is written under --out; `python -m jaxrl.evaluate FOLDER` evaluates it again. A `--sweep`
+in --extra vmaps the grid into the same batch and gives one row per member.
 
     python benchmarks/landers.py --seeds 8 --out $OUT/landers --json $OUT/landers.json
     python benchmarks/landers.py --quick        # a CPU smoke run

@@ -12,6 +12,8 @@
 
 from __future__ import annotations
 
+from envs.lander import lunar_lander, mars
+
 
 def success_fn(env_id: str, max_steps):
     """The env's success rule as `f(episode_return, episode_length, terminated, last_reward)
@@ -30,9 +32,10 @@ def success_fn(env_id: str, max_steps):
     return None
 
 
-MARS_LANDING_BONUS = 150.0  # envs/lander/mars.py: the reward of a landed terminal step
-MARS_CRASH_PENALTY = -200.0  # envs/lander/mars.py: hull contact or out of frame, terminal
-LUNAR_LANDING_BONUS, LUNAR_CRASH_PENALTY = 100.0, -100.0  # envs/lander/lunar_lander.py
+# The landers' terminal rewards: a landed step pays the bonus, a crash (hull contact or out of
+# frame) the penalty, in place of the step's reward.
+MARS_LANDING_BONUS, MARS_CRASH_PENALTY = mars.LANDING_BONUS, mars.CRASH_PENALTY
+LUNAR_LANDING_BONUS, LUNAR_CRASH_PENALTY = lunar_lander.LANDING_BONUS, lunar_lander.CRASH_PENALTY
 
 
 def endings_fn(env_id: str):

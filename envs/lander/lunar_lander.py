@@ -83,6 +83,9 @@ class LunarLanderParams(EnvParams):
         return self.height / 4
 
 
+# The terminal rewards, paid instead of the step's shaping (jaxrl.success reads an episode's
+# ending from them).
+LANDING_BONUS, CRASH_PENALTY = 100.0, -100.0
 _SCENE_FIELDS = ("scale", "lander_poly", "leg_away", "leg_down", "leg_w", "leg_h", "leg_angle",
                  "leg_limits", "leg_motor_speed", "leg_spring_torque", "hull_density",
                  "leg_density", "leg_friction", "ground_friction")
@@ -256,8 +259,8 @@ class LunarLander(Env):
         out = jnp.abs(obs[0]) >= 1.0
         crashed = state.game_over | out
         landed = ~state.physics.awake
-        reward = jnp.where(crashed, -100.0, reward)
-        reward = jnp.where(landed, 100.0, reward)
+        reward = jnp.where(crashed, CRASH_PENALTY, reward)
+        reward = jnp.where(landed, LANDING_BONUS, reward)
         info = {"landed": landed, "crashed": state.game_over, "out_of_bounds": out}
         return reward, crashed | landed, shaping, info
 

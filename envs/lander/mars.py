@@ -46,6 +46,9 @@ from envs.lander.lunar_lander import (
 from envs.lander.lunar_lander import heuristic as lunar_heuristic
 
 static = functools.partial(struct.field, pytree_node=False)
+# The terminal rewards, paid instead of the step's reward (jaxrl.success reads an episode's
+# ending from them).
+LANDING_BONUS, CRASH_PENALTY = 150.0, -200.0
 
 
 @struct.dataclass
@@ -168,8 +171,8 @@ class MarsLander(LunarLander):
         legs_down = state.physics.leg_touching.any(axis=1).all()
         landed = asleep & legs_down & ~state.game_over & \
             (jnp.abs(px - state.flag[0]) <= 0.05 * params.width / 2)
-        reward = jnp.where(crashed, -200.0, reward)
-        reward = jnp.where(landed, 150.0, reward)
+        reward = jnp.where(crashed, CRASH_PENALTY, reward)
+        reward = jnp.where(landed, LANDING_BONUS, reward)
         info = {"landed": landed, "crashed": state.game_over, "out_of_bounds": out,
                 "asleep_elsewhere": asleep & ~landed}
         stop = jnp.where(params.sleep_ends_episode, asleep, landed)
