@@ -28,14 +28,8 @@ def success_fn(env_id: str, max_steps):
     if env_id in ("LunarLander-v3", "LunarLanderContinuous-v3"):
         return lambda ret, length, term, last: ret >= 200.0
     if env_id in ("MarsLander-v0", "MarsLanderContinuous-v0"):
-        return lambda ret, length, term, last: term & (last == MARS_LANDING_BONUS)
+        return endings_fn(env_id)["landed"]
     return None
-
-
-# The landers' terminal rewards: a landed step pays the bonus, a crash (hull contact or out of
-# frame) the penalty, in place of the step's reward.
-MARS_LANDING_BONUS, MARS_CRASH_PENALTY = mars.LANDING_BONUS, mars.CRASH_PENALTY
-LUNAR_LANDING_BONUS, LUNAR_CRASH_PENALTY = lunar_lander.LANDING_BONUS, lunar_lander.CRASH_PENALTY
 
 
 def endings_fn(env_id: str):
@@ -50,10 +44,12 @@ def endings_fn(env_id: str):
       asleep_off_flag Mars only: came to rest, legs down or not, away from the flag
       time_limit      still flying at the episode limit (a lander that hovers)
     """
+    # Each lander's terminal rewards, paid in place of the step's reward: the landing bonus and
+    # the crash penalty (hull contact or out of frame).
     if env_id in ("LunarLander-v3", "LunarLanderContinuous-v3"):
-        bonus, penalty = LUNAR_LANDING_BONUS, LUNAR_CRASH_PENALTY
+        bonus, penalty = lunar_lander.LANDING_BONUS, lunar_lander.CRASH_PENALTY
     elif env_id in ("MarsLander-v0", "MarsLanderContinuous-v0"):
-        bonus, penalty = MARS_LANDING_BONUS, MARS_CRASH_PENALTY
+        bonus, penalty = mars.LANDING_BONUS, mars.CRASH_PENALTY
     else:
         return None
     rules = {
