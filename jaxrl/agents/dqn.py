@@ -6,7 +6,10 @@ linearly over the first `exploration_fraction` of the run), stores the transitio
 `learning_starts` transitions. The target network is copied every `target_update_period`
 updates (or tracked with Polyak averaging when `tau` < 1). TD targets bootstrap from the final
 observation on truncation and not on termination; with `n_step` > 1 they sum n rewards of
-one env first (stopping where its episode ended). Deviations from the paper: Adam, not RMSProp;
+one env first (stopping where its episode ended). With `explore_mu` > 0 the exploration is
+temporally extended (Dabney et al. 2021, "ez-greedy"): an exploratory action is held for a
+heavy-tailed number of steps, so that runs of one action that plain epsilon-greedy almost never
+makes (a lander left alone for the 25 steps it needs to fall asleep) reach the buffer. Deviations from the paper: Adam, not RMSProp;
 the replay buffer and all envs live on the device.
 """
 
@@ -55,6 +58,10 @@ class DQNConfig:
     tau: float = field(1.0, "target update: 1 = hard copy every period, < 1 = Polyak every update")
     eps_start: float = field(1.0, "initial epsilon")
     eps_end: float = field(0.05, "final epsilon")
+    explore_mu: float = field(0.0, "temporally-extended epsilon-greedy (Dabney et al. 2021): an "
+                                   "exploratory action is repeated for n steps, P(n >= k) = "
+                                   "k^(1 - mu), capped at 10,000; 0 = one step (plain "
+                                   "epsilon-greedy); the paper's mu is 2")
     exploration_fraction: float = field(0.2, "fraction of the run over which epsilon decays")
     max_grad_norm: float = field(10.0, "global gradient-norm clip")
     stacked_forward: bool = field(False, "MLP nets: all Q-values of a TD step in one vmapped "
@@ -70,6 +77,14 @@ class DQNConfig:
 
 
 @struct.dataclass
+class Explore:
+    """Per env, the exploratory action being repeated and how many more steps it runs."""
+
+    action: jax.Array  # [N] int32
+    steps_left: jax.Array  # [N] int32
+
+
+@struct.dataclass
 class DQNState:
     params: dict
     target_params: dict
@@ -79,11 +94,40 @@ class DQNState:
     key: jax.Array
     hp: dict
     updates: jax.Array
+    explore: Explore
+
+
+MAX_EXPLORE_STEPS = 10_000  # the cap on one repeated exploratory action (Dabney et al.'s)
 
 
 def epsilon(hp, env_steps, decay_steps):
     frac = jnp.clip(env_steps / jnp.maximum(decay_steps, 1.0), 0.0, 1.0)
     return hp["eps_start"] + frac * (hp["eps_end"] - hp["eps_start"])
+
+
+def explore_duration(key, shape, mu):
+    """Steps to repeat an exploratory action: n = floor(u^(-1 / (mu - 1))) for u ~ U(0, 1], so
+    P(n >= k) = k^(1 - mu) (a discrete Pareto; mu = 2: half the actions last one step, 1 in 25
+    lasts 25 or more), capped at MAX_EXPLORE_STEPS."""
+    u = 1.0 - jax.random.uniform(key, shape)  # (0, 1]
+    n = jnp.floor(jnp.minimum(u ** (-1.0 / (mu - 1.0)), MAX_EXPLORE_STEPS))
+    return n.astype(jnp.int32)
+
+
+def explore_actions(key, greedy_action, explore: Explore, eps, mu, num_actions):
+    """Temporally-extended epsilon-greedy: an env in the middle of an exploratory action takes
+    it again; any other env starts one with probability eps (a uniform action, held for
+    `explore_duration` steps) or acts greedily. Returns (actions, Explore after this step)."""
+    k_start, k_action, k_len = jax.random.split(key, 3)
+    shape = greedy_action.shape
+    busy = explore.steps_left > 0
+    start = ~busy & (jax.random.uniform(k_start, shape) < eps)
+    new_action = jax.random.randint(k_action, shape, 0, num_actions).astype(jnp.int32)
+    held = jnp.where(start, new_action, explore.action)
+    action = jnp.where(busy | start, held, greedy_action)
+    steps_left = jnp.where(busy, explore.steps_left - 1,
+                           jnp.where(start, explore_duration(k_len, shape, mu) - 1, 0))
+    return action, Explore(held, steps_left)
 
 
 def q_values(q_net, params, target_params, obs, next_obs, double: bool, stacked: bool,
@@ -143,6 +187,8 @@ def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | No
         raise ValueError(f"unknown loss {config.loss!r}; choose huber or mse")
     if config.batch_size > config.buffer_size or config.num_envs > config.buffer_size:
         raise ValueError("buffer_size must be at least batch_size and num_envs")
+    if config.explore_mu != 0 and not config.explore_mu > 1:
+        raise ValueError(f"explore_mu must be 0 (off) or above 1, got {config.explore_mu}")
     image = len(vec_env.obs_shape) == 3  # [C, H, W] frames: the Nature CNN
     q_net = (NatureCNN(vec_env.action_dim, config.dueling) if image else
              QNet(vec_env.action_dim, tuple(config.hidden), config.activation, config.dueling))
@@ -178,9 +224,10 @@ def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | No
         params = q_net.init(k_net, obs[0])
         example = replay.transition_item(obs[0], jnp.int32(0), masked,
                                          done=plan.store_done)
+        no_option = jnp.zeros(obs.shape[0], jnp.int32)
         return DQNState(params, params, tx(hp).init(params),
                         replay.init(example, plan.capacity), EnvCarry(env_state, obs), key,
-                        hp, jnp.int32(0))
+                        hp, jnp.int32(0), Explore(no_option, no_option))
 
     def learn(carry, xs):
         params, opt_state, target_params, hp = carry
@@ -197,11 +244,23 @@ def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | No
         key, k_roll, k_learn = jax.random.split(state.key, 3)
         decay_steps = config.exploration_steps or state.hp["exploration_fraction"] * budget
         eps = epsilon(state.hp, state.updates * config.num_envs, decay_steps)
-        policy = lambda k, obs: (  # noqa: E731
-            act(state.params, obs, k, greedy=False, eps=eps), jnp.zeros(obs.shape[0]))
+        explore = state.explore
+        if config.explore_mu:
+            k_roll, k_explore = jax.random.split(k_roll)
+            greedy_action = act(state.params, state.env.obs, None, greedy=True)
+            action, explore = explore_actions(k_explore, greedy_action, explore, eps,
+                                              config.explore_mu, vec_env.action_dim)
+            policy = lambda k, obs: (action, jnp.zeros(obs.shape[0]))  # noqa: E731
+        else:
+            policy = lambda k, obs: (  # noqa: E731
+                act(state.params, obs, k, greedy=False, eps=eps), jnp.zeros(obs.shape[0]))
         env_carry, traj = rollout(vec_env, policy, state.env, k_roll, 1)
+        # An exploratory action ends with its episode.
+        explore = explore.replace(
+            steps_left=jnp.where(traj.episode_done[0], 0, explore.steps_left))
         items = replay.transitions(traj, masked, done=plan.store_done)
-        state = state.replace(buffer=replay.add(state.buffer, items), env=env_carry, key=key)
+        state = state.replace(buffer=replay.add(state.buffer, items), env=env_carry, key=key,
+                              explore=explore)
 
         # The minibatches are drawn first; only the learner's leaves go through the cond and
         # the scan.
