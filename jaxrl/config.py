@@ -323,7 +323,9 @@ def _validate(run: RunConfig, algo_cfg, env, env_params) -> None:
         if algo_cfg.optimizer not in OPTIMIZERS:
             raise ConfigError(
                 f"--optimizer must be one of {', '.join(OPTIMIZERS)}, got {algo_cfg.optimizer!r}")
-    floats = {k for k, v in dataclasses.asdict(algo_cfg).items() if isinstance(v, float)}
+    from jaxrl.agents.common import hyperparams
+
+    floats = set(hyperparams(algo_cfg))
     for name, values in run.sweep.items():
         if name not in floats:
             raise ConfigError(f"--sweep {name}: only float hyper-parameters of {run.algo} can be "

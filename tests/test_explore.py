@@ -94,3 +94,21 @@ def test_a_bad_mu_is_refused():
     env, env_params = envs.make("CartPole-v1")
     with pytest.raises(ValueError, match="explore_mu must be 0"):
         dqn.make(env, env_params, dqn.DQNConfig(explore_mu=0.5), total_steps=100)
+
+
+def test_mu_is_static_not_a_swept_hyper_parameter():
+    """explore_mu decides what state DQN keeps, so it is no hyper-parameter leaf (a run without
+    it restores from checkpoints written before it existed) and --sweep refuses it."""
+    from jaxrl.agents.common import hyperparams
+    from jaxrl.config import ConfigError, validate
+    from jaxrl.train import parse_args
+
+    assert "explore_mu" not in hyperparams(dqn.DQNConfig()) and "lr" in hyperparams(dqn.DQNConfig())
+    for name, refused in (("explore_mu", True), ("lr", False)):
+        run, cfg, _ = parse_args(["--algo", "dqn", "--env", "CartPole-v1", "--sweep",
+                                  f"{name}=2.0,3.0"])
+        if refused:
+            with pytest.raises(ConfigError, match="only float hyper-parameters"):
+                validate(run, cfg)
+        else:
+            validate(run, cfg)

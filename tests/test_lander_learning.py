@@ -20,6 +20,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(
                                 "benchmarks"))
 
 import landers  # noqa: E402
+import mars_rest  # noqa: E402
 
 RANDOM_POLICY_RETURN = {"LunarLander-v3": -176.0, "MarsLander-v0": -234.0}
 MARGIN = 150.0
@@ -45,3 +46,14 @@ def test_dqn_beats_a_random_policy_on_each_lander(env_id, tmp_path):
     assert (run.algo, run.env, run.total_steps, cfg.num_envs) == ("dqn", env_id, 30_000, 8)
     assert (tmp_path / "landers.json").exists()
     assert row["eval_return_mean"] >= RANDOM_POLICY_RETURN[env_id] + MARGIN, row
+    if env_id.startswith("MarsLander"):
+        # benchmarks/mars_rest.py reads the same run folder (a short look: its numbers are
+        # measured on trained agents in benchmarks/RESULTS.md).
+        out = tmp_path / "rest.json"
+        rest = mars_rest.main([str(tmp_path / f"{env_id}_dqn"), "--episodes", "4", "--steps",
+                               "20", "--json", str(out)])
+        assert out.exists() and rest["gamma"] == cfg.gamma == 0.99
+        assert rest["hover_value"] == pytest.approx(50.0)
+        assert 0 <= rest["at_rest_on_flag"] <= rest["flying_at_look"] <= 4
+        for name in ("greedy", "engines_off"):
+            assert 0 <= rest[name]["landed"] <= rest["at_rest_on_flag"]

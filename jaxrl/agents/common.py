@@ -16,18 +16,20 @@ from jaxrl import losses, replay
 from jaxrl.networks import PolicyNet, ValueNet
 
 
-def field(default, help: str, **kw):
-    """A config field with its `--help` text."""
-    return dataclasses.field(default=default, metadata={"help": help}, **kw)
+def field(default, help: str, static: bool = False, **kw):
+    """A config field with its `--help` text. `static`: a float that shapes the program (what
+    state it keeps), so it is not a traced hyper-parameter and cannot be swept."""
+    return dataclasses.field(default=default, metadata={"help": help, "static": static}, **kw)
 
 
 def hyperparams(config) -> dict[str, jax.Array]:
-    """The float fields of a config: they live in the training state as pytree leaves, so runs
-    can be vmapped over them (a sweep compiles once). Everything else is static."""
+    """The float fields of a config, less the static ones: they live in the training state as
+    pytree leaves, so runs can be vmapped over them (a sweep compiles once). Everything else is
+    static."""
     return {
         f.name: jnp.float32(getattr(config, f.name))
         for f in dataclasses.fields(config)
-        if isinstance(getattr(config, f.name), float)
+        if isinstance(getattr(config, f.name), float) and not f.metadata.get("static")
     }
 
 

@@ -61,7 +61,7 @@ class DQNConfig:
     explore_mu: float = field(0.0, "temporally-extended epsilon-greedy (Dabney et al. 2021): an "
                                    "exploratory action is repeated for n steps, P(n >= k) = "
                                    "k^(1 - mu), capped at 10,000; 0 = one step (plain "
-                                   "epsilon-greedy); the paper's mu is 2")
+                                   "epsilon-greedy); the paper's mu is 2", static=True)
     exploration_fraction: float = field(0.2, "fraction of the run over which epsilon decays")
     max_grad_norm: float = field(10.0, "global gradient-norm clip")
     stacked_forward: bool = field(False, "MLP nets: all Q-values of a TD step in one vmapped "
@@ -94,7 +94,7 @@ class DQNState:
     key: jax.Array
     hp: dict
     updates: jax.Array
-    explore: Explore
+    explore: Explore | None  # None with explore_mu = 0 (plain epsilon-greedy keeps no state)
 
 
 MAX_EXPLORE_STEPS = 10_000  # the cap on one repeated exploratory action (Dabney et al.'s)
@@ -225,9 +225,10 @@ def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | No
         example = replay.transition_item(obs[0], jnp.int32(0), masked,
                                          done=plan.store_done)
         no_option = jnp.zeros(obs.shape[0], jnp.int32)
+        explore = Explore(no_option, no_option) if config.explore_mu else None
         return DQNState(params, params, tx(hp).init(params),
                         replay.init(example, plan.capacity), EnvCarry(env_state, obs), key,
-                        hp, jnp.int32(0), Explore(no_option, no_option))
+                        hp, jnp.int32(0), explore)
 
     def learn(carry, xs):
         params, opt_state, target_params, hp = carry
@@ -255,9 +256,9 @@ def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | No
             policy = lambda k, obs: (  # noqa: E731
                 act(state.params, obs, k, greedy=False, eps=eps), jnp.zeros(obs.shape[0]))
         env_carry, traj = rollout(vec_env, policy, state.env, k_roll, 1)
-        # An exploratory action ends with its episode.
-        explore = explore.replace(
-            steps_left=jnp.where(traj.episode_done[0], 0, explore.steps_left))
+        if explore is not None:  # an exploratory action ends with its episode
+            explore = explore.replace(
+                steps_left=jnp.where(traj.episode_done[0], 0, explore.steps_left))
         items = replay.transitions(traj, masked, done=plan.store_done)
         state = state.replace(buffer=replay.add(state.buffer, items), env=env_carry, key=key,
                               explore=explore)

@@ -1,0 +1,176 @@
+"""Why a trained Mars-lander agent does not land when it could: the greedy episodes still flying
+after `--steps` steps while resting on the flag (both legs on the ground, inside the 0.5 m
+landing zone), and from each of those states two continuations of `--steps` more steps:
+
+- the greedy policy (what the agent does);
+- the engines off (what it would earn by waiting: the lander lands once it has been still for
+  Box2D's 0.5 s, 25 steps).
+
+It prints, per continuation, how many of those episodes landed and their mean discounted return
+(at the run's gamma), and for DQN the Q-values of the resting states: a Q-value near the hover
+value 0.5 / (1 - gamma) and far below the engines-off return says the agent has not learnt
+what waiting is worth.
+
+    python benchmarks/mars_rest.py RUN_DIR [--seed-index 0] [--episodes 100] [--steps 500]
+
+RUN_DIR is a run folder with a checkpoint (`python -m jaxrl.train ... --out RUN_DIR`, or one
+of `benchmarks/landers.py --out`'s folders).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.dirname(HERE))
+
+ZONE = 0.05  # the landing zone in observation units (|x - flag_x| <= 0.05: 0.5 m)
+
+
+def parse(argv):
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("run_dir", help="a run folder of a MarsLander-v0 / MarsLanderContinuous-v0 run")
+    p.add_argument("--seed-index", type=int, default=0, help="which of the run's seeds (0-based)")
+    p.add_argument("--episodes", type=int, default=100, help="greedy episodes played at once")
+    p.add_argument("--steps", type=int, default=500,
+                   help="steps before the look, and the length of each continuation")
+    p.add_argument("--key", type=int, default=7, help="PRNG seed of the episodes")
+    p.add_argument("--json", default=None, help="also write the results here")
+    args = p.parse_args(argv)
+    if args.episodes < 1 or args.steps < 1:
+        p.error("--episodes and --steps must be positive")
+    return args
+
+
+def load(run_dir: str, seed_index: int):
+    """(setup, the seed's policy params, the run's gamma) of a run folder's last checkpoint."""
+    import jax
+
+    from jaxrl import checkpoint
+    from jaxrl.train import parse_args, restore_states, setup
+
+    config = os.path.join(run_dir, "config.json")
+    if not os.path.exists(config):
+        raise SystemExit(f"mars_rest: error: no config.json in {run_dir}")
+    run, cfg, _ = parse_args(["--config", config])
+    if not run.env.startswith("MarsLander"):
+        raise SystemExit(f"mars_rest: error: {run_dir} trained {run.env}, not a Mars lander")
+    if not 0 <= seed_index < run.num_seeds:
+        raise SystemExit(f"mars_rest: error: --seed-index {seed_index} is outside the run's "
+                         f"{run.num_seeds} seed(s)")
+    saved = checkpoint.list_checkpoints(os.path.join(run_dir, "checkpoints"))
+    if not saved:
+        raise SystemExit(f"mars_rest: error: {run_dir} has no checkpoint")
+    s = setup(run, cfg)
+    states = s.trainer.init(jax.random.key(run.seed), s.hp, seeds_per_member=run.num_seeds)
+    states = restore_states(saved[-1], states, s.env)
+    params = jax.tree.map(lambda x: x[seed_index], jax.vmap(s.algo.policy_params)(states))
+    return s, params, float(getattr(cfg, "gamma", 0.99))
+
+
+def q_function(s):
+    """obs -> Q-values for a DQN run (the run's own network), else None."""
+    if s.algo.name != "dqn":
+        return None
+    from jaxrl.networks import QNet
+
+    c = s.algo.config
+    net = QNet(s.env.action_space(s.env_params).n, tuple(c.hidden), c.activation, c.dueling)
+    return net.apply
+
+
+def player(s, params, n: int, steps: int, gamma: float):
+    """A jitted (obs, state, key, engines_off) -> continuation: `steps` steps of `n` episodes,
+    greedy or with the engines off (one program for both: `engines_off` is traced)."""
+    import jax
+    import jax.numpy as jnp
+
+    env, ep = s.env, s.env_params
+    off = jnp.zeros(env.action_space(ep).shape, env.action_space(ep).dtype)
+
+    def play(obs, st, key, engines_off):
+        def body(c, k):
+            obs, st, done, ret, disc, landed_at, t = c
+            k_act, k_env = jax.random.split(k)
+            greedy = jax.vmap(s.algo.act, in_axes=(None, 0, 0, None))(
+                params, obs, jax.random.split(k_act, n), True)
+            a = jnp.where(engines_off, jnp.broadcast_to(off, greedy.shape), greedy)
+            o2, st2, r, term, info = jax.vmap(env.step_env, in_axes=(0, 0, 0, None))(
+                jax.random.split(k_env, n), st, a, ep)
+            ret = ret + jnp.where(done, 0.0, disc * r)
+            landed_at = jnp.where(~done & info["landed"], t, landed_at)
+            stop = done | term
+
+            def keep(new, old):
+                return jnp.where(stop.reshape((-1,) + (1,) * (new.ndim - 1)), old, new)
+
+            return (keep(o2, obs), jax.tree.map(keep, st2, st), stop, ret, disc * gamma,
+                    landed_at, t + 1), None
+
+        init = (obs, st, jnp.zeros(n, bool), jnp.zeros(n), jnp.ones(n),
+                jnp.full(n, -1, jnp.int32), jnp.int32(1))
+        (obs, st, done, ret, _, landed_at, _), _ = jax.lax.scan(
+            body, init, jax.random.split(key, steps))
+        return obs, st, done, ret, landed_at
+
+    return jax.jit(play)
+
+
+def main(argv=None):
+    args = parse(sys.argv[1:] if argv is None else argv)
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    s, params, gamma = load(args.run_dir, args.seed_index)
+    n = args.episodes
+    play = player(s, params, n, args.steps, gamma)
+    k_reset, k_first, k_next = jax.random.split(jax.random.key(args.key), 3)
+    obs, st = jax.vmap(s.env.reset, in_axes=(0, None))(jax.random.split(k_reset, n), s.env_params)
+    obs, st, done, _, _ = play(obs, st, k_first, False)
+    obs_np = np.asarray(obs)
+    at_rest = (~np.asarray(done) & (obs_np[:, 6] > 0) & (obs_np[:, 7] > 0)
+               & (np.abs(obs_np[:, 0]) <= ZONE))
+    result = {"run_dir": args.run_dir, "seed_index": args.seed_index, "episodes": n,
+              "steps": args.steps, "gamma": gamma,
+              "flying_at_look": int((~np.asarray(done)).sum()), "at_rest_on_flag": int(at_rest.sum()),
+              "hover_value": 0.5 / (1.0 - gamma)}
+    print(f"{s.algo.name} {s.env.id}, seed {args.seed_index}: of {n} greedy episodes, "
+          f"{result['flying_at_look']} still flying after {args.steps} steps, "
+          f"{result['at_rest_on_flag']} of them resting on the flag")
+    for name, engines_off in (("greedy", False), ("engines off", True)):
+        _, _, _, ret, landed_at = map(np.asarray, play(obs, st, k_next, engines_off))
+        landed = landed_at[at_rest] > 0
+        row = {"landed": int(landed.sum()),
+               "mean_discounted_return": float(ret[at_rest].mean()) if at_rest.any() else None,
+               "median_steps_to_land": float(np.median(landed_at[at_rest][landed]))
+               if landed.any() else None}
+        result[name.replace(" ", "_")] = row
+        if at_rest.any():
+            print(f"  {name:>11}: {row['landed']} of {at_rest.sum()} landed within {args.steps} "
+                  f"steps; mean discounted return {row['mean_discounted_return']:.1f} "
+                  f"(gamma {gamma})"
+                  + (f"; median {row['median_steps_to_land']:.0f} steps to land"
+                     if landed.any() else ""))
+    q = q_function(s)
+    if q is not None and at_rest.any():
+        qv = np.asarray(q(params, jnp.asarray(obs_np[at_rest])))
+        result["q_at_rest_mean"] = qv.mean(0).tolist()
+        result["q_action_gap_median"] = float(np.median(np.sort(qv, 1)[:, -1] - np.sort(qv, 1)[:, -2]))
+        print(f"  Q at rest (mean per action): {[round(float(v), 2) for v in qv.mean(0)]}; the hover value "
+              f"0.5 / (1 - gamma) is {result['hover_value']:.1f}; median gap between the best two "
+              f"actions {result['q_action_gap_median']:.3f}")
+    if args.json:
+        tmp = args.json + ".tmp"
+        with open(tmp, "w") as f:
+            json.dump(result, f, indent=1)
+        os.replace(tmp, args.json)
+    return result
+
+
+if __name__ == "__main__":
+    main()
