@@ -225,6 +225,19 @@ def test_observe_rest_appends_the_sleep_timer_as_a_fraction_of_box2ds_half_secon
         np.testing.assert_allclose(float(env.get_obs(rest, params)[-1]), seen, rtol=1e-6)
 
 
+def test_zone_bonus_scale_scales_the_per_step_bonuses_near_the_flag_only():
+    """The same observation and state at scale 1 (the spec) and 0.4: the rewards differ by
+    0.6 x 0.5 within 0.05 of the flag, 0.6 x 0.3 within 0.1, and not at all farther off (the
+    -0.1 there, the shaping and the costs stay)."""
+    env = mars.MarsLander()
+    obs, state = env.reset(KEYS[6], PARAMS)
+    for dist, bonus in ((0.03, 0.5), (0.07, 0.3), (0.4, 0.0)):
+        o = obs.at[0].set(dist).at[1].set(0.0)
+        rewards = [float(env.outcome(o, state, 0.7, 0.6, PARAMS.replace(zone_bonus_scale=k))[0])
+                   for k in (1.0, 0.4)]
+        np.testing.assert_allclose(rewards[0] - rewards[1], 0.6 * bonus, atol=1e-5)
+
+
 def test_render_shows_one_flag_on_rough_ground():
     from envs.lander import render
 

@@ -19,6 +19,8 @@ observation's normalised units; d = the distance to the flag, sqrt(s0^2 + s1^2))
              - 0.05 main power - 0.001 side power
     crash (hull contact), out of frame (|s0'| >= 1 in world x, or above 1.3 x the viewport): -200
     landed: +150, terminal.
+`zone_bonus_scale` (1: the spec) scales the +0.5 / +0.3; at 1, a lander hovering on the flag for
+a whole episode is paid more (up to +500) than one that lands (+150).
 **Landed** means: both legs touching the ground (Box2D's IsTouching, not the contact flags), no hull contact, the island asleep by Box2D's rule (all
 bodies below 0.01 m/s and 2 deg/s for 0.5 s) and |x - flag_x| <= 0.05 (normalised: 0.5 m). Falling
 asleep anywhere else ends the episode with no bonus (`sleep_ends_episode`, the default), or, with
@@ -77,6 +79,11 @@ class MarsLanderParams(LunarLanderParams):
     # True: falling asleep outside the landing zone ends the episode with no bonus. False: the
     # lander sleeps there (earning the zone's per-step reward) until an engine wakes it.
     sleep_ends_episode: bool = True  # a leaf: both settings share one compiled step
+    # Scale of the per-step bonuses near the flag (+0.5 within 0.05, +0.3 within 0.1; the -0.1
+    # elsewhere stays): 1 is the spec's reward. Over a 1000-step episode, hovering on the flag
+    # pays up to +500 against the landing's +150, so an agent may learn to stay up; 0 leaves
+    # only the shaping, the landing bonus and the costs. A leaf: one compiled step for any value.
+    zone_bonus_scale: float = 1.0
 
 
 def mars_terrain(key, params):
@@ -158,7 +165,8 @@ class MarsLander(LunarLander):
             + 10.0 * obs[6]
             + 10.0 * obs[7]
         )
-        near = jnp.where(dist <= 0.05, 0.5, jnp.where(dist <= 0.1, 0.3, -0.1))
+        bonus = params.zone_bonus_scale
+        near = jnp.where(dist <= 0.05, 0.5 * bonus, jnp.where(dist <= 0.1, 0.3 * bonus, -0.1))
         reward = shaping - state.prev_shaping + near - 0.05 * m_power - 0.001 * s_power
         scene = scene_of(params)
         b = state.physics.bodies
