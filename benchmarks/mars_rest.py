@@ -8,8 +8,8 @@ landing zone), and from each of those states two continuations of `--steps` more
 
 It prints, per continuation, how many of those episodes landed and their mean discounted return
 (at the run's gamma), and for DQN the Q-values of the resting states: a Q-value near the hover
-value 0.5 / (1 - gamma) (times the run's `zone_bonus_scale`) and far below the engines-off return says the agent has not learnt
-what waiting is worth.
+value 0.5 / (1 - gamma) (times the run's `zone_bonus_scale`) and far below the engines-off
+return says the agent has not learnt what waiting is worth.
 
     python benchmarks/mars_rest.py RUN_DIR [--seed-index 0] [--episodes 100] [--steps 500]
 
@@ -137,7 +137,8 @@ def main(argv=None):
                & (np.abs(obs_np[:, 0]) <= ZONE))
     result = {"run_dir": args.run_dir, "seed_index": args.seed_index, "episodes": n,
               "steps": args.steps, "gamma": gamma,
-              "flying_at_look": int((~np.asarray(done)).sum()), "at_rest_on_flag": int(at_rest.sum()),
+              "flying_at_look": int((~np.asarray(done)).sum()),
+              "at_rest_on_flag": int(at_rest.sum()),
               "hover_value": 0.5 * float(s.env_params.zone_bonus_scale) / (1.0 - gamma)}
     print(f"{s.algo.name} {s.env.id}, seed {args.seed_index}: of {n} greedy episodes, "
           f"{result['flying_at_look']} still flying after {args.steps} steps, "
@@ -160,11 +161,12 @@ def main(argv=None):
     if q is not None and at_rest.any():
         qv = np.asarray(q(params, jnp.asarray(obs_np[at_rest])))
         result["q_at_rest_mean"] = qv.mean(0).tolist()
-        result["q_action_gap_median"] = float(np.median(np.sort(qv, 1)[:, -1] - np.sort(qv, 1)[:, -2]))
-        print(f"  Q at rest (mean per action): {[round(float(v), 2) for v in qv.mean(0)]}; the hover "
-              f"value (the zone's +0.5 a step forever) is {result['hover_value']:.1f}; median gap "
-              f"between the best two "
-              f"actions {result['q_action_gap_median']:.3f}")
+        best_two = np.sort(qv, 1)[:, -2:]
+        result["q_action_gap_median"] = float(np.median(best_two[:, 1] - best_two[:, 0]))
+        print(f"  Q at rest (mean per action): {[round(float(v), 2) for v in qv.mean(0)]}; "
+              f"the hover value (the zone's +0.5 a step forever) is "
+              f"{result['hover_value']:.1f}; median gap between the best two actions "
+              f"{result['q_action_gap_median']:.3f}")
     if args.json:
         tmp = args.json + ".tmp"
         with open(tmp, "w") as f:

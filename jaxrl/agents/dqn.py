@@ -9,8 +9,9 @@ observation on truncation and not on termination; with `n_step` > 1 they sum n r
 one env first (stopping where its episode ended). With `explore_mu` > 0 the exploration is
 temporally extended (Dabney et al. 2021, "ez-greedy"): an exploratory action is held for a
 heavy-tailed number of steps, so that runs of one action that plain epsilon-greedy almost never
-makes (a lander left alone for the 25 steps it needs to fall asleep) reach the buffer. Deviations from the paper: Adam, not RMSProp;
-the replay buffer and all envs live on the device.
+makes (a lander left alone for the 25 steps it needs to fall asleep) reach the buffer.
+Deviations from the paper: Adam, not RMSProp; the replay buffer and all envs live on the device;
+ez-greedy's durations are a discrete Pareto with the zeta distribution's tail (`explore_duration`).
 """
 
 from __future__ import annotations
@@ -108,7 +109,8 @@ def epsilon(hp, env_steps, decay_steps):
 def explore_duration(key, shape, mu):
     """Steps to repeat an exploratory action: n = floor(u^(-1 / (mu - 1))) for u ~ U(0, 1], so
     P(n >= k) = k^(1 - mu) (a discrete Pareto; mu = 2: half the actions last one step, 1 in 25
-    lasts 25 or more), capped at MAX_EXPLORE_STEPS."""
+    lasts 25 or more), capped at MAX_EXPLORE_STEPS. Dabney et al. draw from a zeta distribution,
+    P(n) ~ n^(-mu), whose tail is the same power; this one needs no table."""
     u = 1.0 - jax.random.uniform(key, shape)  # (0, 1]
     n = jnp.floor(jnp.minimum(u ** (-1.0 / (mu - 1.0)), MAX_EXPLORE_STEPS))
     return n.astype(jnp.int32)
