@@ -27,8 +27,6 @@ import sys
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 
-ZONE = 0.05  # the landing zone in observation units (|x - flag_x| <= 0.05: 0.5 m)
-
 
 def parse(argv):
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
@@ -76,11 +74,10 @@ def q_function(s):
     """obs -> Q-values for a DQN run (the run's own network), else None."""
     if s.algo.name != "dqn":
         return None
-    from jaxrl.networks import QNet
+    from jaxrl.agents.dqn import make_q_net
 
-    c = s.algo.config
-    net = QNet(s.env.action_space(s.env_params).n, tuple(c.hidden), c.activation, c.dueling)
-    return net.apply
+    space = s.env.observation_space(s.env_params)
+    return make_q_net(s.algo.config, s.env.action_space(s.env_params).n, space.shape).apply
 
 
 def player(s, params, n: int, steps: int, gamma: float):
@@ -126,6 +123,8 @@ def main(argv=None):
     import jax.numpy as jnp
     import numpy as np
 
+    from envs.lander.mars import LANDING_ZONE
+
     s, params, gamma = load(args.run_dir, args.seed_index)
     n = args.episodes
     play = player(s, params, n, args.steps, gamma)
@@ -134,7 +133,7 @@ def main(argv=None):
     obs, st, done, _, _ = play(obs, st, k_first, False)
     obs_np = np.asarray(obs)
     at_rest = (~np.asarray(done) & (obs_np[:, 6] > 0) & (obs_np[:, 7] > 0)
-               & (np.abs(obs_np[:, 0]) <= ZONE))
+               & (np.abs(obs_np[:, 0]) <= LANDING_ZONE))
     result = {"run_dir": args.run_dir, "seed_index": args.seed_index, "episodes": n,
               "steps": args.steps, "gamma": gamma,
               "flying_at_look": int((~np.asarray(done)).sum()),

@@ -51,6 +51,8 @@ static = functools.partial(struct.field, pytree_node=False)
 # The terminal rewards, paid instead of the step's reward (jaxrl.success reads an episode's
 # ending from them).
 LANDING_BONUS, CRASH_PENALTY = 150.0, -200.0
+# |x - flag_x| in observation units (0.5 m): the landing rule's zone and the +0.5 zone.
+LANDING_ZONE = 0.05
 
 
 @struct.dataclass
@@ -166,7 +168,8 @@ class MarsLander(LunarLander):
             + 10.0 * obs[7]
         )
         bonus = params.zone_bonus_scale
-        near = jnp.where(dist <= 0.05, 0.5 * bonus, jnp.where(dist <= 0.1, 0.3 * bonus, -0.1))
+        near = jnp.where(dist <= LANDING_ZONE, 0.5 * bonus,
+                         jnp.where(dist <= 0.1, 0.3 * bonus, -0.1))
         reward = shaping - state.prev_shaping + near - 0.05 * m_power - 0.001 * s_power
         scene = scene_of(params)
         b = state.physics.bodies
@@ -178,7 +181,7 @@ class MarsLander(LunarLander):
         # flag (the flag-drop quirk) while it stands on the ground.
         legs_down = state.physics.leg_touching.any(axis=1).all()
         landed = asleep & legs_down & ~state.game_over & \
-            (jnp.abs(px - state.flag[0]) <= 0.05 * params.width / 2)
+            (jnp.abs(px - state.flag[0]) <= LANDING_ZONE * params.width / 2)
         reward = jnp.where(crashed, CRASH_PENALTY, reward)
         reward = jnp.where(landed, LANDING_BONUS, reward)
         info = {"landed": landed, "crashed": state.game_over, "out_of_bounds": out,

@@ -132,6 +132,13 @@ def explore_actions(key, greedy_action, explore: Explore, eps, mu, num_actions):
     return action, Explore(held, steps_left)
 
 
+def make_q_net(config: DQNConfig, num_actions: int, obs_shape):
+    """The Q-network of a config: the Nature CNN for [C, H, W] frames, else the MLP."""
+    if len(obs_shape) == 3:
+        return NatureCNN(num_actions, config.dueling)
+    return QNet(num_actions, tuple(config.hidden), config.activation, config.dueling)
+
+
 def q_values(q_net, params, target_params, obs, next_obs, double: bool, stacked: bool,
              q_t=None):
     """(Q(obs), Q_target(next_obs), Q(next_obs) or None): every Q-value the TD loss needs.
@@ -192,8 +199,7 @@ def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | No
     if config.explore_mu != 0 and not config.explore_mu > 1:
         raise ValueError(f"explore_mu must be 0 (off) or above 1, got {config.explore_mu}")
     image = len(vec_env.obs_shape) == 3  # [C, H, W] frames: the Nature CNN
-    q_net = (NatureCNN(vec_env.action_dim, config.dueling) if image else
-             QNet(vec_env.action_dim, tuple(config.hidden), config.activation, config.dueling))
+    q_net = make_q_net(config, vec_env.action_dim, vec_env.obs_shape)
     masked = vec_env.masks_steps
     plan = replay_plan(config)
     budget = float(total_steps or 100_000)
