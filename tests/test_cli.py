@@ -147,15 +147,36 @@ BAD = [
 ]
 
 
+def _assert_one_line_error(code, stdout, stderr, out):
+    assert code == 2, (stdout, stderr)
+    lines = [x for x in stderr.splitlines() if x.strip()]
+    assert len(lines) == 1 and lines[0].startswith("jaxrl.train: error:"), stderr
+    assert "Traceback" not in stderr
+    assert not out.exists()
+
+
 @pytest.mark.parametrize("args", BAD, ids=[" ".join(a) for a in BAD])
-def test_bad_input_is_a_one_line_error_and_writes_nothing(args, tmp_path):
+def test_bad_input_is_a_one_line_error_and_writes_nothing(args, tmp_path, capsys):
+    # In this process (`main` is what `python -m jaxrl.train` runs): a fresh interpreter per
+    # case cost ~2 s of imports each; the next test checks the real process on a few of them.
+    from jaxrl.train import main
+
+    out = tmp_path / "run"
+    code = main([*args, "--out", str(out)])
+    captured = capsys.readouterr()
+    _assert_one_line_error(code, captured.out, captured.err, out)
+
+
+# An argparse error, a validation error and an error found once JAX has started.
+BAD_IN_A_PROCESS = [["--total-steps", "abc"], ["--gamma", "1.5"], ["--devices", "2"]]
+
+
+@pytest.mark.parametrize("args", BAD_IN_A_PROCESS, ids=[" ".join(a) for a in BAD_IN_A_PROCESS])
+def test_bad_input_from_the_command_line_exits_2_with_one_line(args, tmp_path):
+    assert args in BAD
     out = tmp_path / "run"
     p = cli(*args, "--out", str(out))
-    assert p.returncode == 2, (p.stdout, p.stderr)
-    lines = [x for x in p.stderr.splitlines() if x.strip()]
-    assert len(lines) == 1 and lines[0].startswith("jaxrl.train: error:"), p.stderr
-    assert "Traceback" not in p.stderr
-    assert not out.exists()
+    _assert_one_line_error(p.returncode, p.stdout, p.stderr, out)
 
 
 def test_yaml_config_and_tensorboard_event_files(tmp_path):
