@@ -80,6 +80,16 @@ def q_function(s):
     return make_q_net(s.algo.config, s.env.action_space(s.env_params).n, space.shape).apply
 
 
+def fires_no_engine(action):
+    """[n] bool: discrete noop (0), or gymnasium's continuous rule (main throttle <= 0 and
+    |lateral| <= 0.5 both leave the engines off)."""
+    import jax.numpy as jnp
+
+    if action.ndim == 1:
+        return action == 0
+    return (action[:, 0] <= 0.0) & (jnp.abs(action[:, 1]) <= 0.5)
+
+
 def player(s, params, n: int, steps: int, gamma: float):
     """A jitted (obs, state, key, engines_off) -> continuation: `steps` steps of `n` episodes,
     greedy or with the engines off (one program for both: `engines_off` is traced)."""
@@ -105,16 +115,21 @@ def player(s, params, n: int, steps: int, gamma: float):
             def keep(new, old):
                 return jnp.where(stop.reshape((-1,) + (1,) * (new.ndim - 1)), old, new)
 
+            # Per step: the episodes still going, and whether the greedy action fires nothing.
             return (keep(o2, obs), jax.tree.map(keep, st2, st), stop, ret, disc * gamma,
-                    landed_at, t + 1), None
+                    landed_at, t + 1), (~done, fires_no_engine(greedy))
 
         init = (obs, st, jnp.zeros(n, bool), jnp.zeros(n), jnp.ones(n),
                 jnp.full(n, -1, jnp.int32), jnp.int32(1))
-        (obs, st, done, ret, _, landed_at, _), _ = jax.lax.scan(
+        (obs, st, done, ret, _, landed_at, _), (going, noop) = jax.lax.scan(
             body, init, jax.random.split(key, steps))
-        return obs, st, done, ret, landed_at
+        return obs, st, done, ret, landed_at, going, noop
 
     return jax.jit(play)
+
+
+# Steps since the look, in bins, for the no-engine share of the engines-off continuation.
+NOOP_BINS = ((0, 5), (5, 10), (10, 20), (20, 40))
 
 
 def main(argv=None):
@@ -130,7 +145,7 @@ def main(argv=None):
     play = player(s, params, n, args.steps, gamma)
     k_reset, k_first, k_next = jax.random.split(jax.random.key(args.key), 3)
     obs, st = jax.vmap(s.env.reset, in_axes=(0, None))(jax.random.split(k_reset, n), s.env_params)
-    obs, st, done, _, _ = play(obs, st, k_first, False)
+    obs, st, done, *_ = play(obs, st, k_first, False)
     obs_np = np.asarray(obs)
     at_rest = (~np.asarray(done) & (obs_np[:, 6] > 0) & (obs_np[:, 7] > 0)
                & (np.abs(obs_np[:, 0]) <= LANDING_ZONE))
@@ -143,12 +158,23 @@ def main(argv=None):
           f"{result['flying_at_look']} still flying after {args.steps} steps, "
           f"{result['at_rest_on_flag']} of them resting on the flag")
     for name, engines_off in (("greedy", False), ("engines off", True)):
-        _, _, _, ret, landed_at = map(np.asarray, play(obs, st, k_next, engines_off))
+        _, _, _, ret, landed_at, going, noop = map(np.asarray,
+                                                   play(obs, st, k_next, engines_off))
         landed = landed_at[at_rest] > 0
         row = {"landed": int(landed.sum()),
                "mean_discounted_return": float(ret[at_rest].mean()) if at_rest.any() else None,
                "median_steps_to_land": float(np.median(landed_at[at_rest][landed]))
                if landed.any() else None}
+        if engines_off:
+            # Left alone, would the agent itself have kept still? The share of the resting
+            # episodes' steps (until each ended) whose greedy action fires no engine, by steps
+            # since the look: where it is low, the agent would fire and restart Box2D's sleep
+            # timer.
+            row["greedy_noop_share"] = {}
+            for lo, hi in NOOP_BINS:
+                m = going[lo:hi][:, at_rest]
+                share = float(noop[lo:hi][:, at_rest][m].mean()) if m.any() else None
+                row["greedy_noop_share"][f"{lo}-{hi - 1}"] = share
         result[name.replace(" ", "_")] = row
         if at_rest.any():
             print(f"  {name:>11}: {row['landed']} of {at_rest.sum()} landed within {args.steps} "
@@ -156,6 +182,11 @@ def main(argv=None):
                   f"(gamma {gamma})"
                   + (f"; median {row['median_steps_to_land']:.0f} steps to land"
                      if landed.any() else ""))
+            if engines_off:
+                shares = ", ".join(f"{k}: {'-' if v is None else f'{v:.2f}'}"
+                                   for k, v in row["greedy_noop_share"].items())
+                print(f"               share of those steps whose greedy action fires no "
+                      f"engine (by steps since the look): {shares}")
     q = q_function(s)
     if q is not None and at_rest.any():
         qv = np.asarray(q(params, jnp.asarray(obs_np[at_rest])))

@@ -73,19 +73,23 @@ class ValueNet(nn.Module):
 
 
 class QNet(nn.Module):
-    """obs -> one Q-value per discrete action; optionally a dueling head (Wang et al. 2016)."""
+    """obs -> one Q-value per discrete action; optionally a dueling head (Wang et al. 2016) and
+    LayerNorm before each hidden activation (Gallici et al. 2024, "Simplifying Deep Temporal
+    Difference Learning": normalised features keep off-policy TD from diverging)."""
 
     num_actions: int
     hidden: Sequence[int] = (64, 64)
     activation: str = "relu"
     dueling: bool = False
+    layer_norm: bool = False
 
     @nn.compact
     def __call__(self, obs):
         act = ACTIVATIONS[self.activation]
         x = obs
         for width in self.hidden:
-            x = act(nn.Dense(width)(x))
+            x = nn.Dense(width)(x)
+            x = act(nn.LayerNorm()(x) if self.layer_norm else x)
         if not self.dueling:
             return nn.Dense(self.num_actions)(x)
         value = nn.Dense(1)(x)

@@ -181,6 +181,25 @@ def test_dqn_loss_with_a_reward_scale_by_hand():
     assert loss(0.002, "mse") == pytest.approx((0.5 * 1.3**2 + 0.5 * 1.4**2) / 2)
 
 
+def test_the_layer_norm_q_net_normalises_each_hidden_layer():
+    from jaxrl.agents.dqn import DQNConfig, make_q_net
+
+    obs = jax.random.normal(jax.random.key(0), (5, 8))
+    nets = {ln: make_q_net(DQNConfig(hidden=(32, 16), layer_norm=ln), 4, (8,)) for ln in (0, 1)}
+    params = {ln: net.init(jax.random.key(1), obs[0]) for ln, net in nets.items()}
+    assert sorted(params[1]["params"]) == ["Dense_0", "Dense_1", "Dense_2", "LayerNorm_0",
+                                           "LayerNorm_1"]
+    assert sorted(params[0]["params"]) == ["Dense_0", "Dense_1", "Dense_2"]
+    # Dense biases start at 0, so at initialisation scaling the input scales every plain hidden
+    # layer (ReLU is positively homogeneous) and is undone by each LayerNorm.
+    q = {ln: (nets[ln].apply(params[ln], obs), nets[ln].apply(params[ln], 100.0 * obs))
+         for ln in (0, 1)}
+    np.testing.assert_allclose(q[1][1], q[1][0], rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(q[0][1], 100.0 * q[0][0], rtol=1e-4, atol=1e-5)
+    # Off by default: the config's default builds the plain network.
+    assert not DQNConfig().layer_norm
+
+
 @pytest.mark.parametrize("double", [False, True], ids=["dqn", "double"])
 def test_dqn_loss_in_stacked_or_fused_forward_passes_equals_separate_passes(double):
     from jaxrl.agents.dqn import dqn_loss

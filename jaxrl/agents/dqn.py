@@ -48,6 +48,8 @@ class DQNConfig:
     activation: str = field("relu", "activation: tanh, relu, elu, gelu or silu")
     double: bool = field(True, "double DQN targets (van Hasselt et al. 2016)")
     dueling: bool = field(False, "dueling head (Wang et al. 2016)")
+    layer_norm: bool = field(False, "LayerNorm before each hidden activation of the MLP (Gallici "
+                                    "et al. 2024: keeps the TD targets from diverging)")
     loss: str = field("huber", "TD loss: huber or mse")
     exploration_steps: int = field(0, "env steps (per seed) of epsilon decay; 0 = use the fraction")
     lr: float = field(1e-3, "learning rate")
@@ -136,7 +138,8 @@ def make_q_net(config: DQNConfig, num_actions: int, obs_shape):
     """The Q-network of a config: the Nature CNN for [C, H, W] frames, else the MLP."""
     if len(obs_shape) == 3:
         return NatureCNN(num_actions, config.dueling)
-    return QNet(num_actions, tuple(config.hidden), config.activation, config.dueling)
+    return QNet(num_actions, tuple(config.hidden), config.activation, config.dueling,
+                config.layer_norm)
 
 
 def q_values(q_net, params, target_params, obs, next_obs, double: bool, stacked: bool,
