@@ -129,7 +129,7 @@ def player(s, params, n: int, steps: int, gamma: float):
 
 
 # Steps since the look, in bins, for the no-engine share of the engines-off continuation.
-NOOP_BINS = ((0, 5), (5, 10), (10, 20), (20, 40))
+NO_ENGINE_BINS = ((0, 5), (5, 10), (10, 20), (20, 40))
 
 
 def main(argv=None):
@@ -170,11 +170,11 @@ def main(argv=None):
             # episodes' steps (until each ended) whose greedy action fires no engine, by steps
             # since the look: where it is low, the agent would fire and restart Box2D's sleep
             # timer.
-            row["greedy_noop_share"] = {}
-            for lo, hi in NOOP_BINS:
+            row["greedy_no_engine_share"] = {}
+            for lo, hi in NO_ENGINE_BINS:
                 m = going[lo:hi][:, at_rest]
                 share = float(noop[lo:hi][:, at_rest][m].mean()) if m.any() else None
-                row["greedy_noop_share"][f"{lo}-{hi - 1}"] = share
+                row["greedy_no_engine_share"][f"{lo}-{hi - 1}"] = share
         result[name.replace(" ", "_")] = row
         if at_rest.any():
             print(f"  {name:>11}: {row['landed']} of {at_rest.sum()} landed within {args.steps} "
@@ -184,7 +184,7 @@ def main(argv=None):
                      if landed.any() else ""))
             if engines_off:
                 shares = ", ".join(f"{k}: {'-' if v is None else f'{v:.2f}'}"
-                                   for k, v in row["greedy_noop_share"].items())
+                                   for k, v in row["greedy_no_engine_share"].items())
                 print(f"               share of those steps whose greedy action fires no "
                       f"engine (by steps since the look): {shares}")
     q = q_function(s)

@@ -32,24 +32,3 @@ avoid_cpu_deadlock()
 def pytest_unconfigure(config):
     if _OWN_CACHE and not hasattr(config, "workerinput"):  # the controller, after every worker
         shutil.rmtree(os.environ["JAX_COMPILATION_CACHE_DIR"], ignore_errors=True)
-
-
-# Seconds of work per test file in one CI run (2 cores, 2026-12-17, after the bad-input CLI cases
-# moved in-process). pytest-xdist's `--dist loadfile` hands whole files to the workers in
-# collection order, two ahead; alphabetical order left the two workers 1,414 s and 1,187 s. Handing
-# out the longest files first (LPT scheduling) evens them. A stale or missing weight (a new file
-# counts 0, so it runs last) costs only balance, never a test.
-FILE_SECONDS = {
-    "test_learning.py": 356, "test_lander.py": 304, "test_envs.py": 284,
-    "test_lander_learning.py": 230, "test_benchmarks.py": 221, "test_mars.py": 162,
-    "test_atari.py": 151, "test_brax.py": 143, "test_cli.py": 135, "test_sharding.py": 68,
-    "test_resume.py": 67, "test_a3c.py": 64, "test_loop.py": 59, "test_losses.py": 51,
-    "test_gym_export.py": 48, "test_obs_norm.py": 39, "test_sweep.py": 25,
-    "test_classic_parity.py": 19, "test_td3.py": 17, "test_gym_import.py": 15,
-    "test_explore.py": 11, "test_replay.py": 9, "test_evaluate.py": 7,
-}
-
-
-def pytest_collection_modifyitems(session, config, items):
-    # A stable sort: each file's tests keep their order and stay together.
-    items.sort(key=lambda item: -FILE_SECONDS.get(os.path.basename(str(item.fspath)), 0))

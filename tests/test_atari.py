@@ -218,3 +218,5 @@ def test_atari_refuses_what_it_cannot_run(capsys):
     assert "one seed per process" in capsys.readouterr().err
     assert main(["--algo", "dqn", "--env", "ALE/Pong-v5", "--stacked-forward"]) == 2
     assert "--stacked-forward works with MLP nets only" in capsys.readouterr().err
+    assert main(["--algo", "dqn", "--env", "ALE/Pong-v5", "--layer-norm"]) == 2
+    assert "layer_norm applies to the MLP Q-network" in capsys.readouterr().err

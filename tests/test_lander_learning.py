@@ -57,7 +57,7 @@ def test_dqn_beats_a_random_policy_on_each_lander(env_id, tmp_path):
         assert 0 <= rest["at_rest_on_flag"] <= rest["flying_at_look"] <= 4
         for name in ("greedy", "engines_off"):
             assert 0 <= rest[name]["landed"] <= rest["at_rest_on_flag"]
-        shares = rest["engines_off"]["greedy_noop_share"]
+        shares = rest["engines_off"]["greedy_no_engine_share"]
         assert list(shares) == ["0-4", "5-9", "10-19", "20-39"]
         assert all(v is None or 0.0 <= v <= 1.0 for v in shares.values())
         assert shares["20-39"] is None  # a 20-step look has no step 20 or later

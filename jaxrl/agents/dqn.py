@@ -202,6 +202,9 @@ def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | No
     if config.explore_mu != 0 and not config.explore_mu > 1:
         raise ValueError(f"explore_mu must be 0 (off) or above 1, got {config.explore_mu}")
     image = len(vec_env.obs_shape) == 3  # [C, H, W] frames: the Nature CNN
+    if image and config.layer_norm:
+        raise ValueError("layer_norm applies to the MLP Q-network, not the Nature CNN of "
+                         "image observations")
     q_net = make_q_net(config, vec_env.action_dim, vec_env.obs_shape)
     masked = vec_env.masks_steps
     plan = replay_plan(config)
