@@ -81,13 +81,14 @@ def q_function(s):
 
 
 def fires_no_engine(action):
-    """[n] bool: discrete noop (0), or gymnasium's continuous rule (main throttle <= 0 and
-    |lateral| <= 0.5 both leave the engines off)."""
-    import jax.numpy as jnp
+    """[n] bool: the lander's own engine rule (`throttle`) leaves both engines off; the batch is
+    continuous where each action is a vector."""
+    import jax
 
-    if action.ndim == 1:
-        return action == 0
-    return (action[:, 0] <= 0.0) & (jnp.abs(action[:, 1]) <= 0.5)
+    from envs.lander.lunar_lander import throttle
+
+    m_power, s_power, _ = jax.vmap(lambda a: throttle(a, action.ndim == 2))(action)
+    return (m_power == 0.0) & (s_power == 0.0)
 
 
 def player(s, params, n: int, steps: int, gamma: float):

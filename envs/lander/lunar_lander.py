@@ -132,6 +132,21 @@ def wave(idx):
     return jnp.tanh(jnp.sin(0.02 * k) + jnp.sin(math.pi * 0.01 * k))
 
 
+def throttle(action, continuous: bool):
+    """(main power, side power, side direction) of one action, gymnasium's rule: discrete 2 fires
+    the main engine and 1 / 3 the left / right one at full power; continuous, the main engine
+    runs at 50-100% for a0 in (0, 1] and a side engine at 50-100% for |a1| in (0.5, 1]."""
+    if continuous:
+        action = jnp.clip(jnp.asarray(action, jnp.float32), -1.0, 1.0)
+        m_power = jnp.where(action[0] > 0.0, (jnp.clip(action[0], 0.0, 1.0) + 1.0) * 0.5, 0.0)
+        side_on = jnp.abs(action[1]) > 0.5
+        s_power = jnp.where(side_on, jnp.clip(jnp.abs(action[1]), 0.5, 1.0), 0.0)
+        return m_power, s_power, jnp.sign(action[1])
+    m_power = jnp.where(action == 2, 1.0, 0.0)
+    s_power = jnp.where((action == 1) | (action == 3), 1.0, 0.0)
+    return m_power, s_power, (jnp.asarray(action) - 2).astype(jnp.float32)
+
+
 class LunarLander(Env):
     """Land on the pad between the flags. Discrete: 0 noop, 1 left engine, 2 main, 3 right."""
 
@@ -270,19 +285,7 @@ class LunarLander(Env):
         tip = (jnp.sin(a), jnp.cos(a))
         side = (-tip[1], tip[0])
         d0, d1 = dispersion[0], dispersion[1]
-        if self.continuous:
-            action = jnp.clip(jnp.asarray(action, jnp.float32), -1.0, 1.0)
-            main_on = action[0] > 0.0
-            m_power = jnp.where(main_on, (jnp.clip(action[0], 0.0, 1.0) + 1.0) * 0.5, 0.0)
-            side_on = jnp.abs(action[1]) > 0.5
-            direction = jnp.sign(action[1])
-            s_power = jnp.where(side_on, jnp.clip(jnp.abs(action[1]), 0.5, 1.0), 0.0)
-        else:
-            main_on = action == 2
-            m_power = jnp.where(main_on, 1.0, 0.0)
-            side_on = (action == 1) | (action == 3)
-            direction = (jnp.asarray(action) - 2).astype(jnp.float32)
-            s_power = jnp.where(side_on, 1.0, 0.0)
+        m_power, s_power, direction = throttle(action, self.continuous)
         inv_m, inv_i = 1.0 / scene.hull_mass, 1.0 / scene.hull_inertia
         v, w = bodies.v[0], bodies.w[0]
         c = bodies.c[0]
