@@ -109,13 +109,21 @@ def _random_run(env, params, key, num_envs, num_steps):
     return bad, outside, episodes
 
 
-@pytest.mark.parametrize("env_id", ALL)
+# The long random run, per env. Of the landers, MarsLanderContinuous-v0 alone: rough terrain,
+# every throttle level, and the auto-reset (final_obs) path of a lander. The other three are
+# checked for a finite step in the long runs their own files already make:
+# tests/test_lander.py replays 1040 episodes per action space at the full solver (1.76e5
+# steps each, heuristic and random policies), and tests/test_mars.py's flat batch plays 1200
+# discrete Mars episodes. Each lander run here costs ~50 s of the CPU budget.
+LONG_RUN_ENVS = [e for e in ALL if e not in LANDERS] + ["MarsLanderContinuous-v0"]
+
+
+@pytest.mark.parametrize("env_id", LONG_RUN_ENVS)
 def test_a_million_random_steps_stay_finite_and_inside_the_space(env_id):
     env, params = envs.make(env_id, **LONG_RUN_PARAMS.get(env_id, {}))
     # 10^6 steps (1000 envs x 1000) for the classic envs; the landers' contact solver costs
     # ~75 s per 10^6 steps on a 2-core CPU, so they take 2.5 x 10^5 (250 envs x 1000), which
-    # still covers thousands of episodes and every ending (tests/test_lander.py steps LunarLander
-    # 10^6 times more, at the full solver iterations).
+    # still covers thousands of episodes and every ending.
     num_envs = 250 if env_id in LANDERS else 1000
     bad, outside, episodes = _random_run(env, params, jax.random.key(2), num_envs, 1000)
     assert not bool(bad), "NaN or inf"

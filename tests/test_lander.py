@@ -151,6 +151,21 @@ def test_open_loop_replay_matches_box2d_before_the_first_leg_contact(continuous)
     print(f"open loop, {len(patterns)} episodes, {compared} steps: max |obs diff| {worst:.2e}")
 
 
+@SPACES
+def test_every_replayed_step_is_finite(continuous):
+    # The lander's long-run NaN check (tests/test_envs.py runs Mars's): every step of the 1040
+    # replayed episodes (heuristic, random and open-loop) at the full solver.
+    groups = runs(continuous)
+    steps = 0
+    for r in (groups["heuristic"], groups["random"], groups["patterns"][1]):
+        live = np.arange(r["obs"].shape[1] - 1)[None] < r["jax_len"][:, None]
+        assert np.isfinite(r["rewards"][live]).all()
+        assert np.isfinite(r["obs"][:, 1:][live]).all() and np.isfinite(r["obs"][:, 0]).all()
+        steps += int(r["jax_len"].sum())
+    print(f"{steps} finite steps")
+    assert steps > 150_000
+
+
 def _assert_statistics_match(r):
     se = r["ref_ret"].std() / math.sqrt(SEEDS)
     assert abs(r["jax_ret"].mean() - r["ref_ret"].mean()) < 3 * se

@@ -138,6 +138,10 @@ def test_heuristic_lands_on_flat_ground_and_random_actions_almost_never_land():
     (ret, length, last, ending), n, (obs, _) = flat_batch()
     landed = ending["landed"]
     h, r = slice(0, n), slice(n, None)
+    # The discrete lander's long-run NaN check (tests/test_envs.py runs the continuous one's): a
+    # NaN at any live step would reach the return through the shaping.
+    assert np.isfinite(ret).all() and np.isfinite(np.asarray(obs)).all()
+    assert length.sum() > 100_000, length.sum()
     assert landed[h].mean() > 0.5, landed[h].mean()  # measured 0.785 (see RESULTS.md)
     assert landed[r].mean() < 0.02 and ret[r].mean() < ret[h].mean() - 300  # measured 0 of 1000
     # Terminal rewards replace the shaping: +150 for a landing, -200 for a crash or leaving.
