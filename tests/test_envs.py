@@ -52,11 +52,13 @@ def test_reset_distribution_over_4096_keys(env_id):
             assert abs(x.std() - width / np.sqrt(12)) < 0.05 * width, field
 
 
-# A continuous lander's params and physics are its discrete twin's (only the action mapping
-# differs, and that takes no params): vmapping them over params is checked once per twin, which
-# saves two lander compiles (~60 s) of the CPU budget.
-PARAM_BATCH_ENVS = [e for e in ALL if e not in ("LunarLanderContinuous-v3",
-                                                "MarsLanderContinuous-v0")]
+# One lander stands for all four. A continuous lander's params and physics are its discrete
+# twin's (only the action mapping differs, and that takes no params). MarsLanderParams extends
+# LunarLanderParams, and MarsLander runs LunarLander's start and step (`start`, `_advance`) with
+# more of its code reading params (the random flag and terrain, the zone bonus, the sleep rule);
+# only LunarLander's fixed-pad terrain draw (`smooth_terrain`) is not under batched params here.
+# Each lander left out saves one lander compile (~35 s) of the CPU budget.
+PARAM_BATCH_ENVS = [e for e in ALL if e not in LANDERS] + ["MarsLander-v0"]
 
 
 @pytest.mark.parametrize("env_id", PARAM_BATCH_ENVS)
