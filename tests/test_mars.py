@@ -242,6 +242,20 @@ def test_zone_bonus_scale_scales_the_per_step_bonuses_near_the_flag_only():
         np.testing.assert_allclose(rewards[0] - rewards[1], 0.6 * bonus, atol=1e-5)
 
 
+def test_engine_costs_are_per_unit_of_power():
+    """The spec's costs (0.05 main, 0.001 side, per unit of power) against LunarLander's (0.3,
+    0.03): at main power 0.7 and side power 0.6, the reward drops by 0.25 x 0.7 + 0.029 x 0.6."""
+    env = mars.MarsLander()
+    obs, state = env.reset(KEYS[6], PARAMS)
+    spec = float(env.outcome(obs, state, 0.7, 0.6, PARAMS)[0])
+    free = float(env.outcome(obs, state, 0.7, 0.6, PARAMS.replace(main_engine_cost=0.0,
+                                                                 side_engine_cost=0.0))[0])
+    lunar = float(env.outcome(obs, state, 0.7, 0.6, PARAMS.replace(main_engine_cost=0.3,
+                                                                  side_engine_cost=0.03))[0])
+    np.testing.assert_allclose(free - spec, 0.05 * 0.7 + 0.001 * 0.6, atol=1e-5)
+    np.testing.assert_allclose(spec - lunar, 0.25 * 0.7 + 0.029 * 0.6, atol=1e-5)
+
+
 def test_render_shows_one_flag_on_rough_ground():
     from envs.lander import render
 

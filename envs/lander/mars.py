@@ -16,7 +16,7 @@ Reward, the spec's list read as a potential-based shaping plus per-step and term
 observation's normalised units; d = the distance to the flag, sqrt(s0^2 + s1^2)):
     phi    = -150 d - 100 |v| - 80 |angle| + 10 (leg 1) + 10 (leg 2)   (legs: a reward for contact)
     reward = phi - phi_prev + (0.5 if d <= 0.05 else 0.3 if d <= 0.1 else -0.1)
-             - 0.05 main power - 0.001 side power
+             - 0.05 main power - 0.001 side power    (`main_engine_cost`, `side_engine_cost`)
     crash (hull contact), out of frame (|s0'| >= 1 in world x, or above 1.3 x the viewport): -200
     landed: +150, terminal.
 `zone_bonus_scale` (1: the spec) scales the +0.5 / +0.3; at 1, a lander hovering on the flag for
@@ -86,6 +86,11 @@ class MarsLanderParams(LunarLanderParams):
     # pays up to +500 against the landing's +150, so an agent may learn to stay up; 0 leaves
     # only the shaping, the landing bonus and the costs. A leaf: one compiled step for any value.
     zone_bonus_scale: float = 1.0
+    # The per-step engine costs, per unit of power (the spec's 0.05 and 0.001; LunarLander's are
+    # 0.3 and 0.03). At 0.001, a side-engine pulse costs next to nothing, so an agent standing on
+    # the flag loses almost nothing by the pulses that keep it awake. Leaves: one compiled step.
+    main_engine_cost: float = 0.05
+    side_engine_cost: float = 0.001
 
 
 def mars_terrain(key, params):
@@ -170,7 +175,8 @@ class MarsLander(LunarLander):
         bonus = params.zone_bonus_scale
         near = jnp.where(dist <= LANDING_ZONE, 0.5 * bonus,
                          jnp.where(dist <= 0.1, 0.3 * bonus, -0.1))
-        reward = shaping - state.prev_shaping + near - 0.05 * m_power - 0.001 * s_power
+        reward = (shaping - state.prev_shaping + near - params.main_engine_cost * m_power
+                  - params.side_engine_cost * s_power)
         scene = scene_of(params)
         b = state.physics.bodies
         px, py = ph.hull_origin(scene, b.c[0], b.a[0])
