@@ -231,7 +231,8 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(
         prog="python -m jaxrl.evaluate",
         description="Greedy episodes from a run folder's newest checkpoint: return and success "
-                    "rate per seed (eval.json), and a GIF of one episode for envs that render.")
+                    "rate per seed (eval.json), and a GIF of one episode for envs that render. "
+                    "--sampled plays the agent's training-time actions instead.")
     p.add_argument("run_dir", help="a folder written by `python -m jaxrl.train`")
     p.add_argument("--episodes", type=int, default=32, help="greedy episodes per seed")
     p.add_argument("--seed-index", type=int, default=0, help="which seed the GIF shows")
@@ -241,6 +242,10 @@ def main(argv=None) -> int:
     p.add_argument("--max-frames", type=int, default=600, help="frames kept of each episode")
     p.add_argument("--gif-episodes", type=int, default=1,
                    help="greedy episodes in the GIF, one after another")
+    p.add_argument("--sampled", action="store_true",
+                   help="act as in training instead of greedily: a policy's sampled actions "
+                        "(REINFORCE, A2C, A3C, PPO), DQN's final epsilon, DDPG's noise; writes "
+                        "eval_sampled.json (the GIF stays greedy)")
     args = p.parse_args(argv)
     try:
         config = os.path.join(args.run_dir, "config.json")
@@ -255,6 +260,9 @@ def main(argv=None) -> int:
             raise ConfigError(f"{args.run_dir}: no checkpoint in checkpoints/ to evaluate")
         run, algo_cfg, _ = parse_args(["--config", config])
         s = setup(run, algo_cfg)
+        if args.sampled and getattr(s.env, "is_batch_env", False):
+            raise ConfigError(f"--sampled is for JAX envs; {run.env} is evaluated at its "
+                              "eval_epsilon")
         num_runs = s.num_runs
         if not 0 <= args.seed_index < num_runs:
             raise ConfigError(f"--seed-index must be in [0, {num_runs}), got {args.seed_index}")
@@ -264,16 +272,19 @@ def main(argv=None) -> int:
     states = s.trainer.init(jax.random.key(run.seed), s.hp, seeds_per_member=run.num_seeds)
     states = restore_states(saved[-1], states, s.env)
     result = evaluate_states(dataclasses.replace(run, eval_episodes=args.episodes), s.algo,
-                             s.env, s.env_params, states, jax.random.key(run.seed + 7))
+                             s.env, s.env_params, states, jax.random.key(run.seed + 7),
+                             greedy=not args.sampled)
     returns = np.asarray(result.returns)
     ok = success(run.env, result, int(s.env_params.max_steps_in_episode))
+    mode = "sampled" if args.sampled else "greedy"
     report = {"checkpoint": os.path.basename(saved[-1]), "episodes_per_seed": args.episodes,
+              "actions": mode,
               "return_mean": float(returns.mean()),
               "return_per_seed": [round(float(x), 3) for x in returns.mean(1)],
               "success_rate_per_seed": None if ok is None
               else [round(float(x), 4) for x in np.asarray(ok).mean(1)],
               "endings_per_seed": ending_rates(run.env, result)}
-    print(f"{run.algo} on {run.env}, {os.path.basename(saved[-1])}: greedy return "
+    print(f"{run.algo} on {run.env}, {os.path.basename(saved[-1])}: {mode} return "
           f"{returns.mean():.2f} (per seed {report['return_per_seed']})"
           + ("" if ok is None else f", success rate {float(np.asarray(ok).mean()):.3f}"))
     if report["endings_per_seed"]:
@@ -286,10 +297,11 @@ def main(argv=None) -> int:
         report["gif"] = path
         what = "" if args.gif_episodes == 1 else f"{args.gif_episodes} episodes, mean "
         print(f"wrote {path}: seed {args.seed_index}, {what}{length:g} steps, return {ret:.2f}")
-    tmp = os.path.join(args.run_dir, "eval.json.tmp")
+    name = "eval_sampled.json" if args.sampled else "eval.json"
+    tmp = os.path.join(args.run_dir, name + ".tmp")
     with open(tmp, "w") as f:
         json.dump(report, f, indent=2)
-    os.replace(tmp, os.path.join(args.run_dir, "eval.json"))
+    os.replace(tmp, os.path.join(args.run_dir, name))
     return 0
 
 

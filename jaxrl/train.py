@@ -334,17 +334,19 @@ def restore_states(path: str, fresh, env):
     return states
 
 
-def evaluate_states(run: RunConfig, algo, env, env_params, states, key):
+def evaluate_states(run: RunConfig, algo, env, env_params, states, key, greedy: bool = True):
     """The end-of-run evaluation, EpisodeResult [seeds, episodes]: greedy episodes of a JAX
-    env; for a batch-level env, one episode in each of a fresh pool of `eval_episodes` envs,
-    played at the env's `eval_epsilon` (Atari: 0.05, the Nature DQN's protocol; `eval_epsilon`
-    in the summary says which)."""
+    env (`greedy=False`: the agent acts as in training, e.g. a policy's sampled actions); for a
+    batch-level env, one episode in each of a fresh pool of `eval_episodes` envs, played at the
+    env's `eval_epsilon` (Atari: 0.05, the Nature DQN's protocol; `eval_epsilon` in the summary
+    says which)."""
     import jax
 
     from jaxrl import evaluate
 
     if not getattr(env, "is_batch_env", False):
-        return evaluate.evaluate_seeds(algo, env, env_params, states, key, run.eval_episodes)
+        return evaluate.evaluate_seeds(algo, env, env_params, states, key, run.eval_episodes,
+                                       greedy)
     eval_env, _ = make_env(run, run.eval_episodes)
     try:
         params = jax.tree.map(lambda x: x[0], algo.policy_params(states))

@@ -242,6 +242,17 @@ def test_evaluate_a_run_folder_prints_success_and_writes_a_gif(tmp_path):
             total_ms += im.info["duration"]
         assert 8 * 34 < total_ms <= 16 * 34, total_ms
     assert ev.stderr.strip() == ""  # no warnings, no SDL noise
+    # --sampled plays the policy's sampled actions on the same episodes (same reset keys), into
+    # its own file: eval.json keeps the greedy numbers.
+    sampled = subprocess.run([sys.executable, "-m", "jaxrl.evaluate", str(out), "--episodes", "4",
+                              "--sampled", "--no-gif"], capture_output=True, text=True, cwd=ROOT,
+                             env=env, timeout=600)
+    assert sampled.returncode == 0, sampled.stderr
+    assert "sampled return" in sampled.stdout
+    sampled_report = json.loads((out / "eval_sampled.json").read_text())
+    assert sampled_report["actions"] == "sampled" and report["actions"] == "greedy"
+    assert json.loads((out / "eval.json").read_text()) == report
+    assert sampled_report["return_per_seed"] != report["return_per_seed"]
     bad = subprocess.run([sys.executable, "-m", "jaxrl.evaluate", str(tmp_path / "none")],
                          capture_output=True, text=True, cwd=ROOT, env=env, timeout=600)
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1
