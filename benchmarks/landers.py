@@ -9,7 +9,10 @@ return); successes out of the evaluation episodes (50) per seed (LunarLander: re
 Mars: landed, the spec's rule); the evaluation episodes still flying at the episode limit ("at
 limit": a lander that hovers rather than lands) and those that crashed (hull contact or out of
 frame; the rest came to rest off the flag: the JSON's `endings_per_seed` has all four); the
-greedy return (each seed's mean, median over seeds); wall-clock with and without compile. Each
+greedy return (each seed's mean, median over seeds); for the policy-gradient agents (REINFORCE,
+A2C, A3C), the return of 50 more episodes per seed with the policy's sampled actions, the policy as
+trained ("sampled": a policy that mixes noop and the main engine to hold a thrust has no greedy
+action for it); wall-clock with and without compile. Each
 run's folder (config.json, metrics.csv, learning_curve.png, with --gif a landing.gif of the best
 seed) is written under --out; `python -m jaxrl.evaluate FOLDER` evaluates it again. A `--sweep`
 in --extra vmaps the grid into the same batch and gives one row per member.
@@ -40,6 +43,8 @@ RUNS = [("dqn", "LunarLander-v3"), ("reinforce", "LunarLander-v3"), ("a2c", "Lun
         ("a2c", "MarsLander-v0"), ("ddpg", "MarsLanderContinuous-v0")]
 SOLVE_LINE = {"LunarLander": 200.0, "MarsLander": 100.0}
 EVAL_EPISODES = 50
+# Agents whose policy is a distribution: they are also evaluated with sampled actions.
+STOCHASTIC = ("reinforce", "a2c", "a3c", "ppo")
 
 
 def solve_line(env_id: str) -> float:
@@ -69,9 +74,10 @@ def episodes_to_solve(history, line: float, window: int = 100):
     return out
 
 
-def member_rows(summary, algo, env_id, seeds, eval_episodes):
+def member_rows(summary, algo, env_id, seeds, eval_episodes, sampled=None):
     """One result row per sweep member of a training summary (runs are member-major: run r is
-    member r // seeds); one row when the run had no sweep."""
+    member r // seeds); one row when the run had no sweep. `sampled`: (return per run, success
+    rate per run or None) of the sampled-action evaluation."""
     solved = episodes_to_solve(summary["history"], solve_line(env_id))
     returns = summary["eval_return_per_seed"]
     success = summary["eval_success_rate_per_seed"] or [float("nan")] * len(returns)
@@ -104,6 +110,11 @@ def member_rows(summary, algo, env_id, seeds, eval_episodes):
             "eval_return_median": float(np.median(returns[part])),
             "eval_return_mean": float(np.mean(returns[part])),
             "eval_return_per_seed": returns[part],
+            "sampled_return_per_seed": None if sampled is None else sampled[0][part],
+            "sampled_return_median": None if sampled is None
+            else float(np.median(sampled[0][part])),
+            "sampled_successes_per_seed": None if sampled is None or sampled[1] is None
+            else [round(x * eval_episodes) for x in sampled[1][part]],
             "train_s_with_compile": summary["train_seconds"],
             "train_s_without_compile": summary["train_seconds"] - summary["compile_seconds"],
         })
@@ -127,13 +138,14 @@ def run_one(algo, env_id, seeds, out, total_steps=None, extra=(), eval_episodes=
     if out_dir:
         os.makedirs(out_dir, exist_ok=True)
     summary = train(run, cfg, quiet=True, out_dir=out_dir)
-    rows = member_rows(summary, algo, env_id, seeds, eval_episodes)
+    s = setup(run, cfg)
+    sampled = sampled_eval(run, s, summary["states"]) if algo in STOCHASTIC else None
+    rows = member_rows(summary, algo, env_id, seeds, eval_episodes, sampled)
     if gif and out_dir:
         from envs.render import can_render
 
         if can_render(env_id):
             best = int(np.argmax(summary["eval_return_per_seed"]))
-            s = setup(run, cfg)
             path, ret, length = save_episode_gif(
                 env_id, s.env, s.env_params, s.algo, summary["states"], best,
                 os.path.join(out_dir, "landing.gif"), jax.random.key(run.seed + 11),
@@ -142,6 +154,19 @@ def run_one(algo, env_id, seeds, out, total_steps=None, extra=(), eval_episodes=
                 r["gif"] = {"path": path, "run_index": best, "episodes": gif_episodes,
                             "return": float(ret), "length": float(length)}
     return rows
+
+
+def sampled_eval(run, s, states):
+    """(mean return per run, success rate per run or None) of `run.eval_episodes` episodes per
+    run with the policy's sampled actions (other reset keys than the greedy evaluation's)."""
+    from jaxrl.evaluate import success
+    from jaxrl.train import evaluate_states
+
+    result = evaluate_states(run, s.algo, s.env, s.env_params, states,
+                             jax.random.key(run.seed + 13), greedy=False)
+    ok = success(run.env, result, int(s.env_params.max_steps_in_episode))
+    return ([round(float(x), 3) for x in np.asarray(result.returns).mean(1)],
+            None if ok is None else [float(x) for x in np.asarray(ok).mean(1)])
 
 
 def _f(x, fmt):
@@ -182,7 +207,8 @@ def main(argv=None):
     print(f"device: {device}; {args.seeds} seeds per run; {args.eval_episodes} greedy episodes per "
           "seed; medians over seeds")
     print(f"{'run':<30}{'solved':>7}{'episodes':>10}{'env steps':>11}{'successes':>13}"
-          f"{'crashed':>8}{'at limit':>9}{'return':>8}{'train s':>9}{'no compile':>11}")
+          f"{'crashed':>8}{'at limit':>9}{'return':>8}{'sampled':>8}{'train s':>9}"
+          f"{'no compile':>11}")
     rows = []
     for algo, env_id in runs:
         for r in run_one(algo, env_id, args.seeds, args.out, args.total_steps, extra,
@@ -193,7 +219,8 @@ def main(argv=None):
                   f"{_f(r['episodes_to_solve_median'], '.0f'):>10}"
                   f"{_f(r['steps_to_solve_median'], '.3g'):>11}{r['successes_median']:>13.1f}"
                   f"{_f(r['crashed_median'], '.1f'):>8}{r['at_time_limit_median']:>9.1f}"
-                  f"{r['eval_return_median']:>8.1f}{r['train_s_with_compile']:>9.1f}"
+                  f"{r['eval_return_median']:>8.1f}{_f(r['sampled_return_median'], '.1f'):>8}"
+                  f"{r['train_s_with_compile']:>9.1f}"
                   f"{r['train_s_without_compile']:>11.1f}", flush=True)
         write_json(args.json, {"device": device, "rows": rows})
     results = {"device": device, "date": time.strftime("%Y-%m-%d"), "args": vars(args),

@@ -117,7 +117,12 @@ def test_landers_splits_a_sweep_into_one_row_per_member():
                "sweep": [{"lr": 1e-3, "eval_return_mean": 20.0}, {"lr": 3e-4}],
                "env_steps_per_seed": 5000, "stopped_by_time_limit": True,
                "train_seconds": 12.0, "compile_seconds": 2.0}
-    a, b = landers.member_rows(summary, "a2c", "LunarLander-v3", 2, 10)
+    sampled = ([1.0, 2.0, 3.0, 5.0], [0.0, 0.2, 0.3, 0.4])
+    a, b = landers.member_rows(summary, "a2c", "LunarLander-v3", 2, 10, sampled)
+    assert a["sampled_return_per_seed"] == [1.0, 2.0] and b["sampled_return_median"] == 4.0
+    assert a["sampled_successes_per_seed"] == [0, 2] and b["sampled_successes_per_seed"] == [3, 4]
+    assert landers.member_rows(summary, "dqn", "LunarLander-v3", 2, 10)[0][
+        "sampled_return_median"] is None
     assert a["sweep"] == {"lr": 1e-3} and b["sweep"] == {"lr": 3e-4}
     assert a["eval_return_per_seed"] == [10.0, 30.0] and b["eval_return_median"] == 180.0
     assert a["successes_per_seed"] == [0, 1] and b["successes_median"] == 7.5
@@ -126,6 +131,19 @@ def test_landers_splits_a_sweep_into_one_row_per_member():
     assert a["crashed_median"] == 0.0 and b["crashed_median"] == 1.5
     assert (a["seeds_solved"], b["seeds_solved"]) == (0, 1) and b["steps_to_solve_median"] == 5000
     assert a["train_s_without_compile"] == 10.0 and a["stopped_by_time_limit"]
+
+
+def test_landers_evaluates_a_policy_agent_with_sampled_actions_too():
+    """A policy-gradient run gets a second evaluation with sampled actions; DQN does not.
+    CartPole (not a lander) keeps it cheap: run_one takes any env."""
+    import landers
+    import numpy as np
+
+    (row,) = landers.run_one("a2c", "CartPole-v1", 2, None, total_steps=2048, eval_episodes=4)
+    assert len(row["sampled_return_per_seed"]) == 2 and len(row["sampled_successes_per_seed"]) == 2
+    # The same policies, another way of acting: the returns are not the greedy ones.
+    assert row["sampled_return_per_seed"] != row["eval_return_per_seed"]
+    assert row["sampled_return_median"] == float(np.median(row["sampled_return_per_seed"]))
 
 
 # benchmarks/landers.py runs in tests/test_lander_learning.py (one short run per lander).
