@@ -71,10 +71,13 @@ PRESETS: dict[tuple[str, str], dict[str, Any]] = {
     # seeds, where one env step of the full solver costs a few milliseconds whatever the batch:
     # on-policy agents take many envs per seed, so that each sequential step carries a large
     # batch. Starting points, not tuned values: benchmarks/RESULTS.md records what they reached.
-    # A2C: GAE(0.95) over 16-step rollouts of 64 envs, standardised advantages.
+    # A2C: GAE(0.95) over 16-step rollouts of 64 envs, standardised advantages, lr 4e-4 decayed
+    # to 0. CPU, 5M steps: at lr 1e-3 (constant or decayed), 4 of 4 seeds peaked at a training
+    # return of 150-166 by ~2M steps and ended at -97 to -142; at 4e-4 decayed, 2 of 2 ended at
+    # 169 and 175 (benchmarks/RESULTS.md).
     ("a2c", "LunarLander-v3"): {"total_steps": 5_000_000, "num_envs": 64, "rollout_len": 16,
-                                "gae_lambda": 0.95, "normalize_advantages": True, "lr": 1e-3,
-                                "ent_coef": 0.01},
+                                "gae_lambda": 0.95, "normalize_advantages": True, "lr": 4e-4,
+                                "anneal_lr": True, "ent_coef": 0.01},
     # A3C: 16 actor-learners of 4 envs, each pushing a 16-step GAE gradient into shared Adam.
     ("a3c", "LunarLander-v3"): {"total_steps": 5_000_000, "num_actors": 16, "envs_per_actor": 4,
                                 "t_max": 16, "gae_lambda": 0.95, "normalize_advantages": True,
