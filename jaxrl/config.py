@@ -34,8 +34,8 @@ ALGORITHMS: dict[str, tuple[str, str, tuple[str, ...], str]] = {
 DEFAULT_ALGO = "ppo"
 DEFAULT_ENV = "CartPole-v1"
 
-# Tuned settings per (algo, env): total env steps per seed and config overrides.
-# Flags and config files override these.
+# Tuned settings per (algo, env): total env steps per seed, config overrides and (under
+# "env_params") env params. Flags and config files override these.
 PRESETS: dict[tuple[str, str], dict[str, Any]] = {
     # 24 envs x 128 steps per update, 4 epochs of 4 minibatches: three times the samples of the
     # default per gradient step, so that the learner costs less per env step. CPU, 64 seeds, 8
@@ -113,6 +113,11 @@ for _algo, _lunar, _mars, _steps in (
         ("ddpg", "LunarLanderContinuous-v3", "MarsLanderContinuous-v0", 1_000_000)):
     PRESETS[(_algo, _mars)] = {**PRESETS[(_algo, _lunar)], "total_steps": _steps}
 PRESETS[("dqn", "MarsLander-v0")].update(eps_end=0.02, exploration_fraction=0.1)
+# LayerNorm in the Q-network and the sleep timer in the observation (an env param: the landing
+# rule's 0.5 s at rest, which the spec's 8 numbers hide). CPU, 1M steps, 2 seeds, 50 greedy
+# episodes: landed 39 and 41 (gamma 0.99), against 21 and 30 without either (gamma 0.98) and
+# the report's 30. 300k x 4 seeds: 82 of 128 against 40 (benchmarks/RESULTS.md).
+PRESETS[("dqn", "MarsLander-v0")].update(layer_norm=True, env_params={"observe_rest": True})
 # The Ant: Brax PPO's published settings (4096 envs; 2048 x 32 sequences of 5 steps per batch =
 # 4096 envs x 80 steps; 4 epochs of 32 minibatches; discount 0.97; lr 3e-4; entropy 1e-2; reward
 # scaling 10; normalised observations; clip 0.3), with one 80-step rollout per env.

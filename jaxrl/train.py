@@ -198,6 +198,8 @@ def parse_args(argv: list[str]) -> tuple[RunConfig, object, dict]:
     cfg_cls = algo_config_class(algo)
     cfg_fields = {f.name: f for f in dataclasses.fields(cfg_cls)}
     pre_values = preset(algo, run.env)
+    # A preset's env params sit under the config file's and the flags' (already in the run).
+    run.env_params = {**pre_values.get("env_params", {}), **run.env_params}
     if run.total_steps is None:
         run.total_steps = pre_values.get("total_steps", DEFAULT_TOTAL_STEPS)
     cfg_values = {k: v for k, v in pre_values.items() if k in cfg_fields}

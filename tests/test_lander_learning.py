@@ -25,13 +25,15 @@ import mars_rest  # noqa: E402
 RANDOM_POLICY_RETURN = {"LunarLander-v3": -176.0, "MarsLander-v0": -234.0}
 MARGIN = 150.0
 SHORT_RUN = ("--num-envs 8 --gradient-steps 1 --batch-size 128 --target-update-period 100 "
-             "--lr 1e-3 --hidden 64,64 --exploration-fraction 0.2 --eps-end 0.05")
+             "--lr 1e-3 --hidden 64,64 --exploration-fraction 0.2 --eps-end 0.05 --no-layer-norm")
+# The Mars DQN preset also observes the sleep timer; the short run keeps the spec's observation.
+ENV_FLAGS = {"MarsLander-v0": " --env-param observe_rest=false"}
 
 
 @pytest.mark.parametrize("env_id", sorted(RANDOM_POLICY_RETURN))
 def test_dqn_beats_a_random_policy_on_each_lander(env_id, tmp_path):
     results = landers.main(["--runs", f"dqn:{env_id}", "--seeds", "1", "--total-steps", "30000",
-                            "--eval-episodes", "16", "--extra", SHORT_RUN,
+                            "--eval-episodes", "16", "--extra", SHORT_RUN + ENV_FLAGS.get(env_id, ""),
                             "--out", str(tmp_path), "--json", str(tmp_path / "landers.json")])
     (row,) = results["rows"]
     print(env_id, row)

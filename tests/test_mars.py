@@ -276,3 +276,23 @@ def test_render_shows_one_flag_on_rough_ground():
 
     assert can_render("MarsLander-v0") and can_render("MarsLanderContinuous-v0")
     assert (Renderer("MarsLander-v0", PARAMS)(state) == frame).all()
+
+
+def test_the_dqn_preset_observes_the_sleep_timer_unless_a_flag_says_otherwise(tmp_path):
+    """Presets may set env params; the config file and the flags sit above them."""
+    import json
+
+    from jaxrl.train import parse_args, resolved_config
+
+    run, cfg, _ = parse_args(["--algo", "dqn", "--env", "MarsLander-v0"])
+    assert run.env_params == {"observe_rest": True} and cfg.layer_norm
+    run, _, _ = parse_args(["--algo", "dqn", "--env", "MarsLander-v0",
+                            "--env-param", "observe_rest=false", "--env-param", "roughness=0.5"])
+    assert run.env_params == {"observe_rest": False, "roughness": 0.5}
+    config = tmp_path / "config.json"
+    config.write_text(json.dumps(resolved_config(run, cfg)))
+    again, _, _ = parse_args(["--config", str(config)])
+    assert again.env_params == {"observe_rest": False, "roughness": 0.5}
+    # Other agents and other landers keep the spec's observation.
+    assert parse_args(["--algo", "a2c", "--env", "MarsLander-v0"])[0].env_params == {}
+    assert parse_args(["--algo", "dqn", "--env", "LunarLander-v3"])[0].env_params == {}
