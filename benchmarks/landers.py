@@ -10,9 +10,9 @@ Mars: landed, the spec's rule); the evaluation episodes still flying at the epis
 limit": a lander that hovers rather than lands) and those that crashed (hull contact or out of
 frame; the rest came to rest off the flag: the JSON's `endings_per_seed` has all four); the
 greedy return (each seed's mean, median over seeds); for the policy-gradient agents (REINFORCE,
-A2C, A3C), the return of 50 more episodes per seed with the policy's sampled actions, the policy as
-trained ("sampled": a policy that mixes noop and the main engine to hold a thrust has no greedy
-action for it); wall-clock with and without compile. Each
+A2C, A3C, PPO), the return of as many more episodes per seed with the policy's sampled actions,
+the policy as trained ("sampled": a policy that mixes noop and the main engine to hold a thrust
+has no greedy action for it); wall-clock with and without compile. Each
 run's folder (config.json, metrics.csv, learning_curve.png, with --gif a landing.gif of the best
 seed) is written under --out; `python -m jaxrl.evaluate FOLDER` evaluates it again. A `--sweep`
 in --extra vmaps the grid into the same batch and gives one row per member.
