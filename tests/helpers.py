@@ -12,10 +12,12 @@ def train_eval(algo, env_id, total_steps=None, num_seeds=4, seed=0, eval_episode
     """Returns (per-seed greedy eval returns, summary)."""
     cfg_cls = algo_config_class(algo)
     names = {f.name for f in dataclasses.fields(cfg_cls)}
-    values = {k: v for k, v in preset(algo, env_id).items() if k in names}
+    pre = preset(algo, env_id)
+    values = {k: v for k, v in pre.items() if k in names}
     values.update(overrides)
+    # A preset's env params too, as the CLI applies them (jaxrl.train.parse_args).
     run = RunConfig(algo=algo, env=env_id, num_seeds=num_seeds, seed=seed,
-                    total_steps=total_steps or preset(algo, env_id)["total_steps"],
-                    eval_episodes=eval_episodes)
+                    total_steps=total_steps or pre["total_steps"], eval_episodes=eval_episodes,
+                    env_params=dict(pre.get("env_params", {})))
     summary = train(run, cfg_cls(**values), quiet=True)
     return np.array(summary["eval_return_per_seed"]), summary

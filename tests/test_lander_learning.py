@@ -32,8 +32,9 @@ ENV_FLAGS = {"MarsLander-v0": " --env-param observe_rest=false"}
 
 @pytest.mark.parametrize("env_id", sorted(RANDOM_POLICY_RETURN))
 def test_dqn_beats_a_random_policy_on_each_lander(env_id, tmp_path):
+    extra = SHORT_RUN + ENV_FLAGS.get(env_id, "")
     results = landers.main(["--runs", f"dqn:{env_id}", "--seeds", "1", "--total-steps", "30000",
-                            "--eval-episodes", "16", "--extra", SHORT_RUN + ENV_FLAGS.get(env_id, ""),
+                            "--eval-episodes", "16", "--extra", extra,
                             "--out", str(tmp_path), "--json", str(tmp_path / "landers.json")])
     (row,) = results["rows"]
     print(env_id, row)
