@@ -37,7 +37,9 @@ from jaxrl.agents.common import (
     apply_gradients,
     field,
     hyperparams,
+    learning_rate,
     make_optimizer,
+    num_updates_for,
 )
 from jaxrl.rollout import (
     ORDER_METRICS,
@@ -64,6 +66,7 @@ class A3CConfig:
     activation: str = field("tanh", "activation: tanh, relu, elu, gelu or silu")
     normalize_advantages: bool = field(False, "standardise advantages per actor batch")
     lr: float = field(7e-4, "learning rate")
+    anneal_lr: bool = field(False, "decay the learning rate linearly to 0 over the run's pushes")
     gamma: float = field(0.99, "discount factor")
     reward_scale: float = field(1.0, "rewards are multiplied by this in the loss")
     gae_lambda: float = field(1.0, "GAE lambda (1.0 = the paper's n-step returns)")
@@ -100,6 +103,9 @@ def make(env, env_params, config: A3CConfig = A3CConfig(), total_steps: int | No
     vec_env = VecEnv(env, env_params, config.envs_per_actor)
     ac = ActorCritic(vec_env, config.hidden, config.activation)
     K = config.num_actors
+    # The paper anneals the rate over the global step counter: here, the pushes of the run.
+    num_rounds = num_updates_for(total_steps, K * config.envs_per_actor * config.t_max)
+    num_pushes = None if num_rounds is None else num_rounds * K
 
     def tx(hp):
         return make_optimizer(config.optimizer, hp["max_grad_norm"])
@@ -164,11 +170,12 @@ def make(env, env_params, config: A3CConfig = A3CConfig(), total_steps: int | No
             params, opt_state, local, pulled_version, pushes, version = carry
             staleness = version - pulled_version[i]
             g = jax.tree.map(lambda x: x[i], grads)
+            lr = learning_rate(hp["lr"], version, num_pushes, config.anneal_lr)
             if config.shared_optimizer:
-                params, opt_state = apply_gradients(tx(hp), g, opt_state, params, hp["lr"])
+                params, opt_state = apply_gradients(tx(hp), g, opt_state, params, lr)
             else:
                 own = jax.tree.map(lambda x: x[i], opt_state)
-                params, own = apply_gradients(tx(hp), g, own, params, hp["lr"])
+                params, own = apply_gradients(tx(hp), g, own, params, lr)
                 opt_state = jax.tree.map(lambda x, o: x.at[i].set(o), opt_state, own)
             version = version + 1
             pushes = pushes.at[i].add(1)
@@ -176,11 +183,11 @@ def make(env, env_params, config: A3CConfig = A3CConfig(), total_steps: int | No
                 allowed = pushes[i] % config.pull_every == 0
                 local, pulled_version = pull((params, local, pulled_version, version), i,
                                              allowed)
-            return (params, opt_state, local, pulled_version, pushes, version), staleness
+            return (params, opt_state, local, pulled_version, pushes, version), (staleness, jnp.asarray(lr, jnp.float32))
 
         carry = (state.params, state.opt_state, state.local_params, state.pulled_version,
                  state.pushes, state.version)
-        carry, staleness = jax.lax.scan(push, carry, order)
+        carry, (staleness, lrs) = jax.lax.scan(push, carry, order)
         params, opt_state, local, pulled_version, pushes, version = carry
         if config.pull_timing == "end_of_round":
             allowed = pushes % config.pull_every == 0
@@ -198,7 +205,7 @@ def make(env, env_params, config: A3CConfig = A3CConfig(), total_steps: int | No
         averaged = {k: jnp.mean(v) for k, v in metrics.items() if k not in summed | ordered}
         staleness = staleness.astype(jnp.float32)
         out = {**averaged, **summed, **ordered, "staleness_mean": jnp.mean(staleness),
-               "staleness_max": jnp.max(staleness)}
+               "staleness_max": jnp.max(staleness), "lr": lrs[-1]}
         state = state.replace(
             params=params, opt_state=opt_state, local_params=local, env=env_carry,
             actor_keys=keys, key=key, updates=state.updates + 1, version=version,
