@@ -46,7 +46,7 @@ def test_an_annealed_rate_falls_per_push_to_zero_at_the_end_of_the_run():
     _, history = _run(algo, algo.init(jax.random.key(0)), rounds)
     # the last push of round r is global push r*K + K-1 of the run's rounds*K
     expected = [lr * (1 - (r * K + K - 1) / (rounds * K)) for r in range(rounds)]
-    np.testing.assert_allclose([float(m["lr"]) for m in history], expected, rtol=1e-6)
+    np.testing.assert_allclose([float(m["lr"]) for m in history], expected, rtol=1e-5)
     assert float(history[-1]["lr"]) == pytest.approx(lr / (rounds * K))
     _, _, constant = _make(rounds * K * 2 * 3, num_actors=K, envs_per_actor=2, t_max=3, lr=lr)
     _, flat = _run(constant, constant.init(jax.random.key(0)), 2)

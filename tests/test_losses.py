@@ -262,6 +262,31 @@ def test_dqn_updates_fused_or_unrolled_equal_the_plain_ones():
                      p_other, p_plain)
 
 
+def test_dqn_anneal_lr_decays_the_rate_linearly_to_zero_over_the_run():
+    """`anneal_lr`: update u of a run of N uses lr (1 - u/N), logged as "lr"; the TD steps
+    take it (the parameters differ from a constant-rate run's once learning starts)."""
+    import envs
+    from jaxrl.agents import dqn
+
+    env, env_params = envs.make("CartPole-v1")
+    updates, lr = 30, 1e-3
+
+    def run(anneal):
+        cfg = dqn.DQNConfig(num_envs=4, learning_starts=32, batch_size=16, gradient_steps=2,
+                            hidden=(16, 16), lr=lr, anneal_lr=anneal)
+        algo = dqn.make(env, env_params, cfg, total_steps=updates * 4)
+        state, metrics = jax.lax.scan(lambda s, _: algo.update(s), algo.init(jax.random.key(0)),
+                                      None, updates)
+        return state.params, metrics["lr"]
+
+    run = jax.jit(run, static_argnums=0)
+    p_anneal, lrs = run(True)
+    np.testing.assert_allclose(lrs, lr * (1 - np.arange(updates) / updates), rtol=1e-5)
+    p_const, flat = run(False)
+    np.testing.assert_allclose(flat, np.full(updates, lr), rtol=1e-6)
+    assert not np.allclose(jax.tree.leaves(p_anneal)[0], jax.tree.leaves(p_const)[0])
+
+
 @pytest.mark.parametrize("algo_name,env_id", [("dqn", "CartPole-v1"), ("ddpg", "Pendulum-v1")])
 def test_n_step_minibatches_of_a_real_buffer_match_a_python_loop(algo_name, env_id):
     """An agent's n-step minibatch, against the same sums written as a loop over its buffer:

@@ -28,7 +28,9 @@ from jaxrl.agents.common import (
     apply_gradients,
     field,
     hyperparams,
+    learning_rate,
     make_optimizer,
+    num_updates_for,
     replay_batch,
     replay_plan,
 )
@@ -53,6 +55,7 @@ class DQNConfig:
     loss: str = field("huber", "TD loss: huber or mse")
     exploration_steps: int = field(0, "env steps (per seed) of epsilon decay; 0 = use the fraction")
     lr: float = field(1e-3, "learning rate")
+    anneal_lr: bool = field(False, "decay the learning rate linearly to 0 over the run's updates")
     gamma: float = field(0.99, "discount factor")
     reward_scale: float = field(1.0, "rewards are multiplied by this in the TD target (Q-values "
                                      "are then in scaled units; the greedy policy is not)")
@@ -209,6 +212,7 @@ def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | No
     masked = vec_env.masks_steps
     plan = replay_plan(config)
     budget = float(total_steps or 100_000)
+    num_updates = num_updates_for(total_steps, config.num_envs)
 
     def tx(hp):
         return make_optimizer("adam", hp["max_grad_norm"])
@@ -286,8 +290,9 @@ def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | No
                 buffer, k, config.batch_size, config.n_step, config.num_envs,
                 state.hp["gamma"]))(keys)
             q_t = target_q_values(state.target_params, batches["next_obs"])
+            hp = {**state.hp, "lr": lr}
             (params, opt_state, _, _), metrics = jax.lax.scan(
-                learn, (params, opt_state, state.target_params, state.hp), (batches, q_t),
+                learn, (params, opt_state, state.target_params, hp), (batches, q_t),
                 unroll=config.unroll_gradient_steps)
             return (params, opt_state), jax.tree.map(jnp.mean, metrics)
 
@@ -295,6 +300,7 @@ def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | No
             params, opt_state, _ = operands
             return (params, opt_state), {"loss": jnp.float32(0.0), "q_mean": jnp.float32(0.0)}
 
+        lr = learning_rate(state.hp["lr"], state.updates, num_updates, config.anneal_lr)
         ready = state.buffer.size >= plan.learning_starts
         (params, opt_state), metrics = jax.lax.cond(
             ready, train, skip, (state.params, state.opt_state, state.buffer))
@@ -304,7 +310,8 @@ def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | No
         copy_now = (state.hp["tau"] < 1.0) | (updates % config.target_update_period == 0)
         tau = jnp.where(copy_now, state.hp["tau"], 0.0)
         target = losses.polyak(state.target_params, state.params, tau)
-        metrics = {**metrics, "epsilon": eps, **episode_metrics(traj)}
+        metrics = {**metrics, "epsilon": eps, "lr": jnp.asarray(lr, jnp.float32),
+                   **episode_metrics(traj)}
         return state.replace(target_params=target, updates=updates), metrics
 
     return Algorithm(
