@@ -20,6 +20,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(
                                 "benchmarks"))
 
 import landers  # noqa: E402
+import mars_endings  # noqa: E402
 import mars_rest  # noqa: E402
 
 RANDOM_POLICY_RETURN = {"LunarLander-v3": -176.0, "MarsLander-v0": -234.0}
@@ -64,3 +65,30 @@ def test_dqn_beats_a_random_policy_on_each_lander(env_id, tmp_path):
         assert list(shares) == ["0-4", "5-9", "10-19", "20-39"]
         assert all(v is None or 0.0 <= v <= 1.0 for v in shares.values())
         assert shares["20-39"] is None  # a 20-step look has no step 20 or later
+        # benchmarks/mars_endings.py too: every episode has one ending, every crash one place,
+        # and a lander asleep off the flag rests outside the landing zone.
+        ends = mars_endings.main([str(tmp_path / f"{env_id}_dqn"), "--episodes", "8"])
+        assert sum(ends["endings"].values()) == 8
+        assert sum(ends["crashes"].values()) == ends["endings"]["crashed"]
+        assert len(ends["asleep_distance_in_zones"]) == ends["endings"]["asleep_off_flag"]
+        assert all(d >= 1.0 for d in ends["asleep_distance_in_zones"])
+
+
+def test_a_crash_is_placed_by_the_landers_last_state():
+    import numpy as np
+
+    from envs.lander.mars import MarsLanderParams
+
+    p = MarsLanderParams()  # 20 m wide, a 5 m pad: 0.25 either side of the flag in obs units
+    #                x      y    vx   vy  angle  w   l1   l2
+    obs = np.array([[0.10, -0.04, 0.0, -0.3, 1.6, 0.9, 0.0, 1.0],   # tipped over on the pad
+                    [-0.20, -0.03, 0.0, -0.9, 0.1, 0.0, 1.0, 1.0],  # upright, too fast
+                    [0.40, 0.10, 0.2, -0.5, 0.3, 0.1, 0.0, 0.0],    # beyond the pad
+                    [0.60, 0.50, 0.9, 0.0, 0.2, 0.0, 0.0, 0.0],     # past the world's right
+                    [0.00, 1.40, 0.0, 0.5, 0.0, 0.0, 0.0, 0.0]])    # above the frame
+    world_x = np.array([11.0, 8.0, 14.0, 20.5, 10.0])
+    places = mars_endings.crash_places(obs, world_x, p, tip=0.8)
+    assert list(places) == list(mars_endings.CRASH_PLACES)
+    table = np.stack([places[k] for k in mars_endings.CRASH_PLACES], 1)
+    np.testing.assert_array_equal(table, [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0],
+                                          [0, 0, 0, 1], [0, 0, 0, 1]])
