@@ -229,6 +229,25 @@ def test_observe_rest_appends_the_sleep_timer_as_a_fraction_of_box2ds_half_secon
         np.testing.assert_allclose(float(env.get_obs(rest, params)[-1]), seen, rtol=1e-6)
 
 
+def test_observe_zone_appends_whether_the_lander_is_inside_the_landing_zone():
+    params = PARAMS.replace(observe_rest=True, observe_zone=True)
+    env = mars.MarsLander()
+    obs, state = env.reset(KEYS[4], params)
+    assert env.observation_space(params).shape == obs.shape == (10,)
+    np.testing.assert_array_equal(np.asarray(obs[:9]),
+                                  np.asarray(env.get_obs(state, PARAMS.replace(observe_rest=True))))
+    half_w = params.width / 2
+    # Move the hull to 0.049 and 0.051 (normalised) either side of the flag: 0.49 m and 0.51 m.
+    for dx, inside in ((0.049, 1.0), (-0.049, 1.0), (0.051, 0.0), (-0.051, 0.0), (0.3, 0.0)):
+        x0 = float(env.get_obs(state, params)[0])
+        c = state.physics.bodies.c.at[0, 0].add((dx - x0) * half_w)
+        moved = state.replace(physics=state.physics.replace(
+            bodies=state.physics.bodies.replace(c=c)))
+        o = env.get_obs(moved, params)
+        np.testing.assert_allclose(float(o[0]), dx, atol=1e-5)
+        assert float(o[-1]) == inside
+
+
 def test_zone_bonus_scale_scales_the_per_step_bonuses_near_the_flag_only():
     """The same observation and state at scale 1 (the spec) and 0.4: the rewards differ by
     0.6 x 0.5 within 0.05 of the flag, 0.6 x 0.3 within 0.1, and not at all farther off (the

@@ -10,7 +10,8 @@ What changes (../shared/specs/mars_lander.md), all of it params, one solver for 
 - **the observation** is LunarLander's with x and y measured from the flag (y from the height at
   which this lander rests on the pad, so it reads ~0 there as LunarLander's does); `lookahead` > 0
   appends the terrain height at that many points ahead of the lander (relative to its height);
-  `observe_rest` appends the fraction of Box2D's 0.5 s sleep time the lander has been at rest.
+  `observe_rest` appends the fraction of Box2D's 0.5 s sleep time the lander has been at rest;
+  `observe_zone` appends 1 inside the 0.5 m landing zone, 0 outside.
 
 Reward, the spec's list read as a potential-based shaping plus per-step and terminal terms (the
 observation's normalised units; d = the distance to the flag, sqrt(s0^2 + s1^2)):
@@ -73,6 +74,10 @@ class MarsLanderParams(LunarLanderParams):
     # time (0 in flight, 1 when it falls asleep). The landing rule counts on that hidden timer:
     # without it, a lander standing on the flag cannot see how near it is to landing.
     observe_rest: bool = static(default=False)
+    # True: append 1.0 while |x - flag_x| <= 0.05 (the landing rule's zone), else 0.0. A function
+    # of the first number, told apart for the Q-network: a lander resting 0.51 m from the flag
+    # earns nothing, one at 0.49 m the landing bonus, and x reads 0.051 against 0.049.
+    observe_zone: bool = static(default=False)
     # The hull origin's height above the pad when the lander rests on it (measured on flat ground;
     # LunarLander's leg_down / scale, 0.60 m, is its own). The observation's y is measured from
     # there, so it reads ~0 on the pad as LunarLander's does, and the +0.5 zone (d <= 0.05) is the
@@ -129,7 +134,7 @@ class MarsLander(LunarLander):
         return MarsLanderParams()
 
     def observation_space(self, params):
-        n = 8 + params.lookahead + int(params.observe_rest)
+        n = 8 + params.lookahead + int(params.observe_rest) + int(params.observe_zone)
         return Box(-jnp.inf, jnp.inf, (n,))
 
     def reset_env(self, key, params):
@@ -161,6 +166,8 @@ class MarsLander(LunarLander):
             obs.extend(list((hs - py) / half_h))
         if params.observe_rest:
             obs.append(jnp.minimum(jnp.min(state.physics.sleep_time) / ph.TIME_TO_SLEEP, 1.0))
+        if params.observe_zone:
+            obs.append((jnp.abs(obs[0]) <= LANDING_ZONE).astype(jnp.float32))
         return jnp.stack(obs).astype(jnp.float32)
 
     def outcome(self, obs, state, m_power, s_power, params):
