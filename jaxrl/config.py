@@ -79,6 +79,8 @@ PRESETS: dict[tuple[str, str], dict[str, Any]] = {
                                 "gae_lambda": 0.95, "normalize_advantages": True, "lr": 4e-4,
                                 "anneal_lr": True, "ent_coef": 0.01},
     # A3C: 16 actor-learners of 4 envs, each pushing a 16-step GAE gradient into shared Adam.
+    # CPU, 2 seeds: it peaks at 98-148 by 0.7M steps and falls back; decaying the rate
+    # (anneal_lr, from 5e-4 down to 5e-5) did not keep it up (benchmarks/RESULTS.md).
     ("a3c", "LunarLander-v3"): {"total_steps": 5_000_000, "num_actors": 16, "envs_per_actor": 4,
                                 "t_max": 16, "gae_lambda": 0.95, "normalize_advantages": True,
                                 "optimizer": "adam", "lr": 5e-4},
