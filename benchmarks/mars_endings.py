@@ -21,8 +21,6 @@ of `benchmarks/landers.py --out`'s folders).
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
 import sys
 
@@ -30,21 +28,15 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 sys.path.insert(0, os.path.dirname(HERE))
 
-from mars_rest import load  # noqa: E402
+from mars_rest import load, run_parser, write_json  # noqa: E402
 
 CRASH_PLACES = ("tipped_on_pad", "hard_landing_on_pad", "on_terrain", "out_of_frame")
 
 
 def parse(argv):
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("run_dir", help="a run folder of a MarsLander-v0 / MarsLanderContinuous-v0 run")
-    p.add_argument("--seed-index", type=int, default=0, help="which of the run's seeds (0-based)")
-    p.add_argument("--episodes", type=int, default=200, help="greedy episodes played at once")
+    p = run_parser(__doc__, episodes=200, key=11)
     p.add_argument("--tip", type=float, default=0.8,
                    help="tilt (radians) past which a crash on the pad counts as tipped over")
-    p.add_argument("--key", type=int, default=11, help="PRNG seed of the episodes")
-    p.add_argument("--json", default=None, help="also write the results here")
     args = p.parse_args(argv)
     if args.episodes < 1 or args.tip <= 0:
         p.error("--episodes and --tip must be positive")
@@ -149,10 +141,7 @@ def main(argv=None):
         print(f"  asleep off the flag, distance to it in landing zones (1 = the zone's edge): "
               f"{out['asleep_distance_in_zones']}")
     if args.json:
-        tmp = args.json + ".tmp"
-        with open(tmp, "w") as f:
-            json.dump(out, f, indent=1)
-        os.replace(tmp, args.json)
+        write_json(args.json, out)
     return out
 
 

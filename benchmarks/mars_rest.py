@@ -28,16 +28,31 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 
 
-def parse(argv):
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+def run_parser(doc: str, episodes: int, key: int) -> argparse.ArgumentParser:
+    """The arguments of the scripts that look at a trained Mars run: the run folder, the seed,
+    how many greedy episodes, their PRNG seed and a JSON path."""
+    p = argparse.ArgumentParser(description=doc.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("run_dir", help="a run folder of a MarsLander-v0 / MarsLanderContinuous-v0 run")
     p.add_argument("--seed-index", type=int, default=0, help="which of the run's seeds (0-based)")
-    p.add_argument("--episodes", type=int, default=100, help="greedy episodes played at once")
+    p.add_argument("--episodes", type=int, default=episodes, help="greedy episodes played at once")
+    p.add_argument("--key", type=int, default=key, help="PRNG seed of the episodes")
+    p.add_argument("--json", default=None, help="also write the results here")
+    return p
+
+
+def write_json(path: str, result: dict) -> None:
+    """`result` to `path` whole or not at all (a temporary file, then a rename)."""
+    tmp = path + ".tmp"
+    with open(tmp, "w") as f:
+        json.dump(result, f, indent=1)
+    os.replace(tmp, path)
+
+
+def parse(argv):
+    p = run_parser(__doc__, episodes=100, key=7)
     p.add_argument("--steps", type=int, default=500,
                    help="steps before the look, and the length of each continuation")
-    p.add_argument("--key", type=int, default=7, help="PRNG seed of the episodes")
-    p.add_argument("--json", default=None, help="also write the results here")
     args = p.parse_args(argv)
     if args.episodes < 1 or args.steps < 1:
         p.error("--episodes and --steps must be positive")
@@ -199,10 +214,7 @@ def main(argv=None):
               f"{result['hover_value']:.1f}; median gap between the best two actions "
               f"{result['q_action_gap_median']:.3f}")
     if args.json:
-        tmp = args.json + ".tmp"
-        with open(tmp, "w") as f:
-            json.dump(result, f, indent=1)
-        os.replace(tmp, args.json)
+        write_json(args.json, result)
     return result
 
 
