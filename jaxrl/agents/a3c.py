@@ -183,7 +183,8 @@ def make(env, env_params, config: A3CConfig = A3CConfig(), total_steps: int | No
                 allowed = pushes[i] % config.pull_every == 0
                 local, pulled_version = pull((params, local, pulled_version, version), i,
                                              allowed)
-            return (params, opt_state, local, pulled_version, pushes, version), (staleness, jnp.asarray(lr, jnp.float32))
+            lr = jnp.asarray(lr, jnp.float32)
+            return (params, opt_state, local, pulled_version, pushes, version), (staleness, lr)
 
         carry = (state.params, state.opt_state, state.local_params, state.pulled_version,
                  state.pushes, state.version)
