@@ -7,7 +7,8 @@ observation before it:
 - tipped over on the pad: within the flat pad around the flag, tilted past `--tip` radians;
 - hard landing on the pad: within the pad, upright;
 - on the rough terrain: outside the pad, inside the frame;
-- out of frame: left or right of the world, or above 1.3 x the viewport.
+- out of frame: left or right of the world, or above 1.3 x the viewport (the env's own
+  `out_of_bounds` on that step).
 
 An episode that fell asleep off the flag (at rest outside the 0.5 m landing zone, no bonus) is
 described by its distance to the flag, in units of the landing zone (1.0 = its edge): values
@@ -45,7 +46,8 @@ def parse(argv):
 
 def play(s, params, n: int, key):
     """n greedy episodes to their ends: (EpisodeResult, the observation before each episode's
-    final step, the lander's world x there in metres, the observation after it)."""
+    final step, the observation after it, whether that step left the frame: the env's own
+    `out_of_bounds`)."""
     import jax
     import jax.numpy as jnp
 
@@ -53,7 +55,6 @@ def play(s, params, n: int, key):
 
     env, ep = s.env, s.env_params
     steps = int(ep.max_steps_in_episode)
-    half_w = ep.width / 2
 
     @jax.jit
     def run(key):
@@ -61,47 +62,46 @@ def play(s, params, n: int, key):
         obs, st = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(k_reset, n), ep)
 
         def body(c, k):
-            obs, st, alive, ret, length, term_flag, last_r, last_obs, last_x, final = c
+            obs, st, alive, ret, length, last_r, last_obs, final, out = c
             k_act, k_env = jax.random.split(k)
             a = jax.vmap(s.algo.act, in_axes=(None, 0, 0, None))(
                 params, obs, jax.random.split(k_act, n), True)
-            o2, st2, r, term, _ = jax.vmap(env.step_env, in_axes=(0, 0, 0, None))(
+            o2, st2, r, term, info = jax.vmap(env.step_env, in_axes=(0, 0, 0, None))(
                 jax.random.split(k_env, n), st, a, ep)
-            world_x = st.flag[:, 0] + obs[:, 0] * half_w
             ret = ret + jnp.where(alive, r, 0.0)
             length = length + alive.astype(jnp.int32)
             last_obs = jnp.where(alive[:, None], obs, last_obs)
-            last_x = jnp.where(alive, world_x, last_x)
-            last_r = jnp.where(alive, r, last_r)
             final = jnp.where(alive[:, None], o2, final)
-            term_flag = term_flag | (alive & term)
+            out = jnp.where(alive, info["out_of_bounds"], out)
+            last_r = jnp.where(alive, r, last_r)
             stop = alive & term
 
             def keep(new, old):
                 return jnp.where(stop.reshape((-1,) + (1,) * (new.ndim - 1)), old, new)
 
             return (keep(o2, obs), jax.tree.map(keep, st2, st), alive & ~term, ret, length,
-                    term_flag, last_r, last_obs, last_x, final), None
+                    last_r, last_obs, final, out), None
 
         init = (obs, st, jnp.ones(n, bool), jnp.zeros(n), jnp.zeros(n, jnp.int32),
-                jnp.zeros(n, bool), jnp.zeros(n), obs, jnp.zeros(n), obs)
+                jnp.zeros(n), obs, obs, jnp.zeros(n, bool))
         c, _ = jax.lax.scan(body, init, jax.random.split(k_run, steps))
-        _, _, _, ret, length, term, last_r, last_obs, last_x, final = c
-        return EpisodeResult(ret, length, term, last_r), last_obs, last_x, final
+        _, _, alive, ret, length, last_r, last_obs, final, out = c
+        # An episode still going after the limit is the one not terminated.
+        return EpisodeResult(ret, length, ~alive, last_r), last_obs, final, out
 
     return run(key)
 
 
-def crash_places(last_obs, last_x, params, tip: float):
-    """{place: bool [n]} for each episode's last pre-crash state (see the module docstring)."""
+def crash_places(last_obs, out_of_frame, params, tip: float):
+    """{place: bool [n]} for each crash, by its last pre-crash observation and whether the
+    crashing step left the frame (see the module docstring)."""
     import numpy as np
 
     half_w = params.width / 2
     chunk = params.width / (params.chunks - 1)
     pad_half = 0.5 * params.pad_chunks * chunk / half_w  # observation units
     x, angle = np.asarray(last_obs[:, 0]), np.asarray(last_obs[:, 4])
-    world_x = np.asarray(last_x)
-    out = (world_x <= 0.0) | (world_x >= params.width) | (last_obs[:, 1] > 1.3)
+    out = np.asarray(out_of_frame, bool)
     on_pad = ~out & (np.abs(x) <= pad_half)
     tipped = np.abs(angle) > tip
     return {"tipped_on_pad": on_pad & tipped, "hard_landing_on_pad": on_pad & ~tipped,
@@ -118,11 +118,11 @@ def main(argv=None):
 
     s, params, _ = load(args.run_dir, args.seed_index)
     n = args.episodes
-    result, last_obs, last_x, final = play(s, params, n, jax.random.key(args.key))
-    last_obs, final = np.asarray(last_obs), np.asarray(final)
+    result, last_obs, final, out = play(s, params, n, jax.random.key(args.key))
+    last_obs, final, out = np.asarray(last_obs), np.asarray(final), np.asarray(out)
     ends = {k: np.asarray(v) for k, v in endings(s.env.id, result).items()}
     crashed, asleep = ends["crashed"], ends["asleep_off_flag"]
-    places = crash_places(last_obs[crashed], np.asarray(last_x)[crashed], s.env_params, args.tip)
+    places = crash_places(last_obs[crashed], out[crashed], s.env_params, args.tip)
     # Where it came to rest: the observation after the final step.
     miss = np.sqrt(final[asleep, 0] ** 2 + final[asleep, 1] ** 2) / LANDING_ZONE
     out = {"run_dir": args.run_dir, "seed_index": args.seed_index, "episodes": n,

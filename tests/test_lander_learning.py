@@ -86,8 +86,8 @@ def test_a_crash_is_placed_by_the_landers_last_state():
                     [0.40, 0.10, 0.2, -0.5, 0.3, 0.1, 0.0, 0.0],    # beyond the pad
                     [0.60, 0.50, 0.9, 0.0, 0.2, 0.0, 0.0, 0.0],     # past the world's right
                     [0.00, 1.40, 0.0, 0.5, 0.0, 0.0, 0.0, 0.0]])    # above the frame
-    world_x = np.array([11.0, 8.0, 14.0, 20.5, 10.0])
-    places = mars_endings.crash_places(obs, world_x, p, tip=0.8)
+    out_of_frame = np.array([False, False, False, True, True])  # the env's out_of_bounds
+    places = mars_endings.crash_places(obs, out_of_frame, p, tip=0.8)
     assert list(places) == list(mars_endings.CRASH_PLACES)
     table = np.stack([places[k] for k in mars_endings.CRASH_PLACES], 1)
     np.testing.assert_array_equal(table, [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0],
