@@ -14,6 +14,10 @@ An episode that fell asleep off the flag (at rest outside the 0.5 m landing zone
 described by its distance to the flag, in units of the landing zone (1.0 = its edge): values
 just above 1 are landings that missed by centimetres, large ones rests far from the flag.
 
+For each ending it also gives the median state at touchdown, the first step with a leg on the
+ground: how far from the flag (in landing zones), how fast sideways and down (m/s) and how
+tilted (radians). A policy that lands by sliding in shows a fast sideways touchdown.
+
     python benchmarks/mars_endings.py RUN_DIR [--seed-index 0] [--episodes 200]
 
 RUN_DIR is a run folder with a checkpoint (`python -m jaxrl.train ... --out RUN_DIR`, or one
@@ -47,7 +51,8 @@ def parse(argv):
 def play(s, params, n: int, key):
     """n greedy episodes to their ends: (EpisodeResult, the observation before each episode's
     final step, the observation after it, whether that step left the frame: the env's own
-    `out_of_bounds`)."""
+    `out_of_bounds`, the observation at the first step with a leg contact, whether there was
+    one)."""
     import jax
     import jax.numpy as jnp
 
@@ -62,7 +67,7 @@ def play(s, params, n: int, key):
         obs, st = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(k_reset, n), ep)
 
         def body(c, k):
-            obs, st, alive, ret, length, last_r, last_obs, final, out = c
+            obs, st, alive, ret, length, last_r, last_obs, final, out, touch, touched = c
             k_act, k_env = jax.random.split(k)
             a = jax.vmap(s.algo.act, in_axes=(None, 0, 0, None))(
                 params, obs, jax.random.split(k_act, n), True)
@@ -74,20 +79,23 @@ def play(s, params, n: int, key):
             final = jnp.where(alive[:, None], o2, final)
             out = jnp.where(alive, info["out_of_bounds"], out)
             last_r = jnp.where(alive, r, last_r)
+            first = alive & ~touched & ((o2[:, 6] > 0) | (o2[:, 7] > 0))
+            touch = jnp.where(first[:, None], o2, touch)
+            touched = touched | first
             stop = alive & term
 
             def keep(new, old):
                 return jnp.where(stop.reshape((-1,) + (1,) * (new.ndim - 1)), old, new)
 
             return (keep(o2, obs), jax.tree.map(keep, st2, st), alive & ~term, ret, length,
-                    last_r, last_obs, final, out), None
+                    last_r, last_obs, final, out, touch, touched), None
 
         init = (obs, st, jnp.ones(n, bool), jnp.zeros(n), jnp.zeros(n, jnp.int32),
-                jnp.zeros(n), obs, obs, jnp.zeros(n, bool))
+                jnp.zeros(n), obs, obs, jnp.zeros(n, bool), obs, jnp.zeros(n, bool))
         c, _ = jax.lax.scan(body, init, jax.random.split(k_run, steps))
-        _, _, alive, ret, length, last_r, last_obs, final, out = c
+        _, _, alive, ret, length, last_r, last_obs, final, out, touch, touched = c
         # An episode still going after the limit is the one not terminated.
-        return EpisodeResult(ret, length, ~alive, last_r), last_obs, final, out
+        return EpisodeResult(ret, length, ~alive, last_r), last_obs, final, out, touch, touched
 
     return run(key)
 
@@ -108,6 +116,26 @@ def crash_places(last_obs, out_of_frame, params, tip: float):
             "on_terrain": ~out & ~on_pad, "out_of_frame": out}
 
 
+def touchdown(touch_obs, params) -> dict:
+    """Median state over touchdown observations [k, 8+]: distance to the flag along x in landing
+    zones, sideways and vertical speed in m/s (the observation's units undone), tilt and spin
+    in radians (per second), or None for no touchdowns."""
+    import numpy as np
+
+    from envs.lander.mars import LANDING_ZONE
+
+    o = np.asarray(touch_obs)
+    if not len(o):
+        return None
+    half_w, half_h, fps = params.width / 2, params.height / 2, params.fps
+    cols = {"x_in_zones": np.abs(o[:, 0]) / LANDING_ZONE,
+            "side_speed": np.abs(o[:, 2]) * fps / half_w,
+            "down_speed": -o[:, 3] * fps / half_h,
+            "tilt": np.abs(o[:, 4]),
+            "spin": np.abs(o[:, 5]) * fps / 20.0}
+    return {k: round(float(np.median(v)), 3) for k, v in cols.items()} | {"episodes": len(o)}
+
+
 def main(argv=None):
     args = parse(sys.argv[1:] if argv is None else argv)
     import jax
@@ -118,8 +146,9 @@ def main(argv=None):
 
     s, params, _ = load(args.run_dir, args.seed_index)
     n = args.episodes
-    result, last_obs, final, out = play(s, params, n, jax.random.key(args.key))
+    result, last_obs, final, out, touch, touched = play(s, params, n, jax.random.key(args.key))
     last_obs, final, out = np.asarray(last_obs), np.asarray(final), np.asarray(out)
+    touch, touched = np.asarray(touch), np.asarray(touched)
     ends = {k: np.asarray(v) for k, v in endings(s.env.id, result).items()}
     crashed, asleep = ends["crashed"], ends["asleep_off_flag"]
     places = crash_places(last_obs[crashed], out[crashed], s.env_params, args.tip)
@@ -130,7 +159,9 @@ def main(argv=None):
            "crashes": {k: int(v.sum()) for k, v in places.items()},
            "crash_tilt_median": float(np.median(np.abs(last_obs[crashed, 4])))
            if crashed.any() else None,
-           "asleep_distance_in_zones": sorted(round(float(m), 3) for m in miss)}
+           "asleep_distance_in_zones": sorted(round(float(m), 3) for m in miss),
+           "touchdown": {k: touchdown(touch[v & touched], s.env_params)
+                         for k, v in ends.items()}}
     print(f"{s.algo.name} {s.env.id}, seed {args.seed_index}, {n} greedy episodes: "
           + ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in out["endings"].items()))
     if crashed.any():
@@ -140,6 +171,12 @@ def main(argv=None):
     if asleep.any():
         print(f"  asleep off the flag, distance to it in landing zones (1 = the zone's edge): "
               f"{out['asleep_distance_in_zones']}")
+    for k, t in out["touchdown"].items():
+        if t:
+            print(f"  touchdown of the {t['episodes']} {k.replace('_', ' ')}: "
+                  f"{t['x_in_zones']:.2f} zones from the flag, sideways {t['side_speed']:.2f} "
+                  f"m/s, down {t['down_speed']:.2f} m/s, tilt {t['tilt']:.2f} rad, spin "
+                  f"{t['spin']:.2f} rad/s (medians)")
     if args.json:
         write_json(args.json, out)
     return out

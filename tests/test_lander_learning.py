@@ -72,6 +72,9 @@ def test_dqn_beats_a_random_policy_on_each_lander(env_id, tmp_path):
         assert sum(ends["crashes"].values()) == ends["endings"]["crashed"]
         assert len(ends["asleep_distance_in_zones"]) == ends["endings"]["asleep_off_flag"]
         assert all(d >= 1.0 for d in ends["asleep_distance_in_zones"])
+        # A touchdown per ending at most as many as its episodes; none for an unseen ending.
+        for name, t in ends["touchdown"].items():
+            assert t is None or 1 <= t["episodes"] <= ends["endings"][name]
 
 
 def test_a_crash_is_placed_by_the_landers_last_state():
@@ -92,3 +95,21 @@ def test_a_crash_is_placed_by_the_landers_last_state():
     table = np.stack([places[k] for k in mars_endings.CRASH_PLACES], 1)
     np.testing.assert_array_equal(table, [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0],
                                           [0, 0, 0, 1], [0, 0, 0, 1]])
+
+
+def test_a_touchdown_is_described_in_metres_per_second_and_landing_zones():
+    import numpy as np
+
+    from envs.lander.mars import MarsLanderParams
+
+    p = MarsLanderParams()  # 20 m x 13.3 m at 50 fps: vx obs = v / 5, vy obs = v / 7.5
+    #                 x      y    vx    vy   angle   w    l1   l2
+    obs = [[0.06, 0.01, 0.20, -0.20, 0.10, -0.40, 1.0, 0.0],
+           [-0.02, 0.00, -0.40, -0.10, -0.30, 0.20, 0.0, 1.0],
+           [0.10, 0.02, 0.00, -0.60, 0.20, 0.00, 1.0, 1.0]]
+    t = mars_endings.touchdown(obs, p)
+    # Medians: |x| 0.06 -> 1.2 zones; |vx| 0.2 -> 1.0 m/s; -vy 0.2 -> 1.5 m/s; |angle| 0.2;
+    # |w| 0.2 -> 0.2 * 50 / 20 = 0.5 rad/s.
+    assert t == pytest.approx({"x_in_zones": 1.2, "side_speed": 1.0, "down_speed": 1.5,
+                               "tilt": 0.2, "spin": 0.5, "episodes": 3})
+    assert mars_endings.touchdown(np.zeros((0, 8)), p) is None
