@@ -51,8 +51,8 @@ def parse(argv):
 def play(s, params, n: int, key):
     """n greedy episodes to their ends: (EpisodeResult, the observation before each episode's
     final step, the observation after it, whether that step left the frame: the env's own
-    `out_of_bounds`, the observation at the first step with a leg contact, whether there was
-    one)."""
+    `out_of_bounds`, the observation at the first step with a leg contact: the reset
+    observation, legs up, where there was none)."""
     import jax
     import jax.numpy as jnp
 
@@ -67,7 +67,7 @@ def play(s, params, n: int, key):
         obs, st = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(k_reset, n), ep)
 
         def body(c, k):
-            obs, st, alive, ret, length, last_r, last_obs, final, out, touch, touched = c
+            obs, st, alive, ret, length, last_r, last_obs, final, out, touch = c
             k_act, k_env = jax.random.split(k)
             a = jax.vmap(s.algo.act, in_axes=(None, 0, 0, None))(
                 params, obs, jax.random.split(k_act, n), True)
@@ -79,25 +79,29 @@ def play(s, params, n: int, key):
             final = jnp.where(alive[:, None], o2, final)
             out = jnp.where(alive, info["out_of_bounds"], out)
             last_r = jnp.where(alive, r, last_r)
-            first = alive & ~touched & ((o2[:, 6] > 0) | (o2[:, 7] > 0))
+            first = alive & ~legs_down(touch) & legs_down(o2)
             touch = jnp.where(first[:, None], o2, touch)
-            touched = touched | first
             stop = alive & term
 
             def keep(new, old):
                 return jnp.where(stop.reshape((-1,) + (1,) * (new.ndim - 1)), old, new)
 
             return (keep(o2, obs), jax.tree.map(keep, st2, st), alive & ~term, ret, length,
-                    last_r, last_obs, final, out, touch, touched), None
+                    last_r, last_obs, final, out, touch), None
 
         init = (obs, st, jnp.ones(n, bool), jnp.zeros(n), jnp.zeros(n, jnp.int32),
-                jnp.zeros(n), obs, obs, jnp.zeros(n, bool), obs, jnp.zeros(n, bool))
+                jnp.zeros(n), obs, obs, jnp.zeros(n, bool), obs)
         c, _ = jax.lax.scan(body, init, jax.random.split(k_run, steps))
-        _, _, alive, ret, length, last_r, last_obs, final, out, touch, touched = c
+        _, _, alive, ret, length, last_r, last_obs, final, out, touch = c
         # An episode still going after the limit is the one not terminated.
-        return EpisodeResult(ret, length, ~alive, last_r), last_obs, final, out, touch, touched
+        return EpisodeResult(ret, length, ~alive, last_r), last_obs, final, out, touch
 
     return run(key)
+
+
+def legs_down(obs):
+    """Whether either leg-contact flag of observations [n, 8+] is set."""
+    return (obs[:, 6] > 0) | (obs[:, 7] > 0)
 
 
 def crash_places(last_obs, out_of_frame, params, tip: float):
@@ -132,7 +136,7 @@ def touchdown(touch_obs, params) -> dict:
             "side_speed": np.abs(o[:, 2]) * fps / half_w,
             "down_speed": -o[:, 3] * fps / half_h,
             "tilt": np.abs(o[:, 4]),
-            "spin": np.abs(o[:, 5]) * fps / 20.0}
+            "spin": np.abs(o[:, 5]) * fps / 20.0}  # get_obs: 20 w / fps
     return {k: round(float(np.median(v)), 3) for k, v in cols.items()} | {"episodes": len(o)}
 
 
@@ -146,9 +150,10 @@ def main(argv=None):
 
     s, params, _ = load(args.run_dir, args.seed_index)
     n = args.episodes
-    result, last_obs, final, out, touch, touched = play(s, params, n, jax.random.key(args.key))
+    result, last_obs, final, out, touch = play(s, params, n, jax.random.key(args.key))
     last_obs, final, out = np.asarray(last_obs), np.asarray(final), np.asarray(out)
-    touch, touched = np.asarray(touch), np.asarray(touched)
+    touch = np.asarray(touch)
+    touched = legs_down(touch)
     ends = {k: np.asarray(v) for k, v in endings(s.env.id, result).items()}
     crashed, asleep = ends["crashed"], ends["asleep_off_flag"]
     places = crash_places(last_obs[crashed], out[crashed], s.env_params, args.tip)
