@@ -148,7 +148,7 @@ def main(argv=None):
     from envs.lander.mars import LANDING_ZONE
     from jaxrl.evaluate import endings
 
-    s, params, _ = load(args.run_dir, args.seed_index)
+    s, params, _ = load(args.run_dir, args.seed_index, prog="mars_endings.py")
     n = args.episodes
     result, last_obs, final, out, touch = play(s, params, n, jax.random.key(args.key))
     last_obs, final, out = np.asarray(last_obs), np.asarray(final), np.asarray(out)

@@ -59,8 +59,9 @@ def parse(argv):
     return args
 
 
-def load(run_dir: str, seed_index: int):
-    """(setup, the seed's policy params, the run's gamma) of a run folder's last checkpoint."""
+def load(run_dir: str, seed_index: int, prog: str = "mars_rest.py"):
+    """(setup, the seed's policy params, the run's gamma) of a run folder's last checkpoint; a
+    one-line error, named after `prog`, for a folder that is not a Mars run with one."""
     import jax
 
     from jaxrl import checkpoint
@@ -68,16 +69,16 @@ def load(run_dir: str, seed_index: int):
 
     config = os.path.join(run_dir, "config.json")
     if not os.path.exists(config):
-        raise SystemExit(f"mars_rest: error: no config.json in {run_dir}")
+        raise SystemExit(f"{prog}: error: no config.json in {run_dir}")
     run, cfg, _ = parse_args(["--config", config])
     if not run.env.startswith("MarsLander"):
-        raise SystemExit(f"mars_rest: error: {run_dir} trained {run.env}, not a Mars lander")
+        raise SystemExit(f"{prog}: error: {run_dir} trained {run.env}, not a Mars lander")
     if not 0 <= seed_index < run.num_seeds:
-        raise SystemExit(f"mars_rest: error: --seed-index {seed_index} is outside the run's "
+        raise SystemExit(f"{prog}: error: --seed-index {seed_index} is outside the run's "
                          f"{run.num_seeds} seed(s)")
     saved = checkpoint.list_checkpoints(os.path.join(run_dir, "checkpoints"))
     if not saved:
-        raise SystemExit(f"mars_rest: error: {run_dir} has no checkpoint")
+        raise SystemExit(f"{prog}: error: {run_dir} has no checkpoint")
     s = setup(run, cfg)
     states = s.trainer.init(jax.random.key(run.seed), s.hp, seeds_per_member=run.num_seeds)
     states = restore_states(saved[-1], states, s.env)
