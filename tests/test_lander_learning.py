@@ -113,3 +113,10 @@ def test_a_touchdown_is_described_in_metres_per_second_and_landing_zones():
     assert t == pytest.approx({"x_in_zones": 1.2, "side_speed": 1.0, "down_speed": 1.5,
                                "tilt": 0.2, "spin": 0.5, "episodes": 3})
     assert mars_endings.touchdown(np.zeros((0, 8)), p) is None
+
+
+def test_the_mars_scripts_refuse_a_folder_without_a_run_in_one_line_naming_themselves(tmp_path):
+    for script, name in ((mars_endings, "mars_endings.py"), (mars_rest, "mars_rest.py")):
+        with pytest.raises(SystemExit) as e:
+            script.main([str(tmp_path)])
+        assert str(e.value) == f"{name}: error: no config.json in {tmp_path}"
