@@ -164,7 +164,7 @@ def sampled_eval(run, s, states):
 
     result = evaluate_states(run, s.algo, s.env, s.env_params, states,
                              jax.random.key(run.seed + 13), greedy=False)
-    ok = success(run.env, result, int(s.env_params.max_steps_in_episode))
+    ok = success(run.env, result, s.env_params)
     return ([round(float(x), 3) for x in np.asarray(result.returns).mean(1)],
             None if ok is None else [float(x) for x in np.asarray(ok).mean(1)])
 

@@ -154,7 +154,7 @@ def main(argv=None):
     last_obs, final, out = np.asarray(last_obs), np.asarray(final), np.asarray(out)
     touch = np.asarray(touch)
     touched = legs_down(touch)
-    ends = {k: np.asarray(v) for k, v in endings(s.env.id, result).items()}
+    ends = {k: np.asarray(v) for k, v in endings(s.env.id, result, s.env_params).items()}
     crashed, asleep = ends["crashed"], ends["asleep_off_flag"]
     places = crash_places(last_obs[crashed], out[crashed], s.env_params, args.tip)
     # Where it came to rest: the observation after the final step.

@@ -23,26 +23,26 @@ class EpisodeResult:
     last_reward: jax.Array  # [num_episodes] the reward of the episode's final step
 
 
-def success(env_id: str, result: EpisodeResult, max_steps: int):
+def success(env_id: str, result: EpisodeResult, env_params):
     """Per-episode success flags under the env's definition (None if the env has none)."""
-    fn = success_fn(env_id, max_steps)
+    fn = success_fn(env_id, env_params)
     return None if fn is None else fn(result.returns, result.lengths, result.terminated,
                                         result.last_reward)
 
 
-def endings(env_id: str, result: EpisodeResult):
+def endings(env_id: str, result: EpisodeResult, env_params):
     """Per-episode ending flags `{name: bool array}` under the env's rules (None if it has
     none): each episode is in exactly one (`jaxrl.success.endings_fn`)."""
-    rules = endings_fn(env_id)
+    rules = endings_fn(env_id, env_params)
     if rules is None:
         return None
     args = (result.returns, result.lengths, result.terminated, result.last_reward)
     return {name: rule(*args) for name, rule in rules.items()}
 
 
-def ending_rates(env_id: str, result: EpisodeResult):
+def ending_rates(env_id: str, result: EpisodeResult, env_params):
     """`{name: [rate per seed]}` of a [seeds, episodes] result (None for envs without endings)."""
-    flags = endings(env_id, result)
+    flags = endings(env_id, result, env_params)
     if flags is None:
         return None
     return {name: [round(float(x), 4) for x in np.asarray(f).mean(axis=-1)]
@@ -275,7 +275,7 @@ def main(argv=None) -> int:
                              s.env, s.env_params, states, jax.random.key(run.seed + 7),
                              greedy=not args.sampled)
     returns = np.asarray(result.returns)
-    ok = success(run.env, result, int(s.env_params.max_steps_in_episode))
+    ok = success(run.env, result, s.env_params)
     mode = "sampled" if args.sampled else "greedy"
     report = {"checkpoint": os.path.basename(saved[-1]), "episodes_per_seed": args.episodes,
               "actions": mode,
@@ -283,7 +283,7 @@ def main(argv=None) -> int:
               "return_per_seed": [round(float(x), 3) for x in returns.mean(1)],
               "success_rate_per_seed": None if ok is None
               else [round(float(x), 4) for x in np.asarray(ok).mean(1)],
-              "endings_per_seed": ending_rates(run.env, result)}
+              "endings_per_seed": ending_rates(run.env, result, s.env_params)}
     print(f"{run.algo} on {run.env}, {os.path.basename(saved[-1])}: {mode} return "
           f"{returns.mean():.2f} (per seed {report['return_per_seed']})"
           + ("" if ok is None else f", success rate {float(np.asarray(ok).mean()):.3f}"))

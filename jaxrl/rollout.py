@@ -33,7 +33,7 @@ class VecEnv:
             raise TypeError(f"unsupported action space {self.action_space}")
         self.obs_shape = self.observation_space.shape
         self.action_dim = self.action_space.n if self.discrete else self.action_space.shape[0]
-        rule = success_fn(getattr(env, "id", ""), params.max_steps_in_episode)
+        rule = success_fn(getattr(env, "id", ""), params)
         self.has_success = rule is not None
         self.episode_success = rule or (lambda ret, length, term, last: jnp.zeros_like(term))
 

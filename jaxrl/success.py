@@ -6,19 +6,22 @@
   MountainCarContinuous-v0  the flag is reached (terminated) before the 999-step limit
   Pendulum-v1               episode return >= -200
   LunarLander-v3 (both)     episode return >= 200 (gymnasium's reward_threshold)
-  MarsLander-v0 (both)      landed: the episode terminates with the landing bonus (+150), which
-                            the env pays exactly when its "landed" rule holds (envs/lander/mars.py)
+  MarsLander-v0 (both)      landed: the episode terminates with the landing bonus (+150, or the
+                            params' `landing_bonus`), which the env pays exactly when its
+                            "landed" rule holds (envs/lander/mars.py)
 """
 
 from __future__ import annotations
 
-from envs.lander import lunar_lander, mars
+from envs.lander import lunar_lander
 
 
-def success_fn(env_id: str, max_steps):
-    """The env's success rule as `f(episode_return, episode_length, terminated, last_reward)
-    -> bool array`, elementwise and jit-able (None if the env has none); `last_reward` is the
-    reward of the episode's final step. One place for training and evaluation."""
+def success_fn(env_id: str, params):
+    """The env's success rule under its params as `f(episode_return, episode_length,
+    terminated, last_reward) -> bool array`, elementwise and jit-able (None if the env has
+    none); `last_reward` is the reward of the episode's final step. One place for training and
+    evaluation."""
+    max_steps = params.max_steps_in_episode
     if env_id == "CartPole-v1":
         return lambda ret, length, term, last: length >= max_steps
     if env_id in ("Acrobot-v1", "MountainCar-v0", "MountainCarContinuous-v0"):
@@ -28,19 +31,20 @@ def success_fn(env_id: str, max_steps):
     if env_id in ("LunarLander-v3", "LunarLanderContinuous-v3"):
         return lambda ret, length, term, last: ret >= 200.0
     if env_id in ("MarsLander-v0", "MarsLanderContinuous-v0"):
-        return endings_fn(env_id)["landed"]
+        return endings_fn(env_id, params)["landed"]
     return None
 
 
-def endings_fn(env_id: str):
-    """How an episode ended, for the landers: `{name: f(episode_return, episode_length,
-    terminated, last_reward) -> bool array}`, rules that split every episode into exactly one
-    of them (None for other envs). Each lander pays a fixed reward on its terminal step, so the
-    final reward names the ending without more state:
+def endings_fn(env_id: str, params):
+    """How an episode ended, for the landers under their params: `{name: f(episode_return,
+    episode_length, terminated, last_reward) -> bool array}`, rules that split every episode
+    into exactly one of them (None for other envs). Each lander pays a fixed reward on its
+    terminal step, so the final reward names the ending without more state:
 
-      landed          terminated with the landing bonus (Mars: +150; LunarLander: +100)
+      landed          terminated with the landing bonus (Mars: +150, or `landing_bonus`;
+                      LunarLander: +100)
       crashed         terminated with the crash penalty: hull contact or out of frame
-                      (Mars: -200; LunarLander: -100)
+                      (Mars: -200, or `crash_penalty`; LunarLander: -100)
       asleep_off_flag Mars only: came to rest, legs down or not, away from the flag
       time_limit      still flying at the episode limit (a lander that hovers)
     """
@@ -49,7 +53,7 @@ def endings_fn(env_id: str):
     if env_id in ("LunarLander-v3", "LunarLanderContinuous-v3"):
         bonus, penalty = lunar_lander.LANDING_BONUS, lunar_lander.CRASH_PENALTY
     elif env_id in ("MarsLander-v0", "MarsLanderContinuous-v0"):
-        bonus, penalty = mars.LANDING_BONUS, mars.CRASH_PENALTY
+        bonus, penalty = params.landing_bonus, params.crash_penalty
     else:
         return None
     rules = {

@@ -423,7 +423,7 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
         kept = read_metrics(metrics_csv)
     compile_s = trainer.compile(states)
     t_run = time.perf_counter()
-    has_rule = evaluate.success_fn(run.env, env_params.max_steps_in_episode) is not None
+    has_rule = evaluate.success_fn(run.env, env_params) is not None
     training_success = TrainingSuccess(num_runs, has_rule, resume_from=kept)
     # The non-finite guard first: nothing bad is logged or saved. Then the success report, which
     # turns the raw episode-order metrics into columns for the loggers.
@@ -474,7 +474,7 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
                              jax.random.key(run.seed + 1_000_003))
     result = jax.tree.map(sharding.to_host, result)  # gathered over processes
     returns = np.asarray(result.returns)  # [seeds, episodes]
-    success = evaluate.success(run.env, result, int(env_params.max_steps_in_episode))
+    success = evaluate.success(run.env, result, env_params)
     summary = {
         "algo": run.algo,
         "env": run.env,
@@ -500,7 +500,7 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
             round(float(x), 4) for x in (~np.asarray(result.terminated, bool)).mean(axis=1)],
         # How the greedy episodes ended, for envs that name their endings (the landers: landed,
         # crashed, asleep off the flag, time limit): where a lander that misses goes wrong.
-        "eval_endings_per_seed": evaluate.ending_rates(run.env, result),
+        "eval_endings_per_seed": evaluate.ending_rates(run.env, result, env_params),
         **training_success.summary(),
     }
     if run.sweep:

@@ -60,8 +60,9 @@ def test_lunar_lander_endings_by_hand_and_none_for_other_envs():
     term = np.array([[True, True, False], [True, True, True]])
     last = np.array([[100.0, -100.0, 0.3], [100.0, 100.0, -100.0]])
     result = EpisodeResult(np.zeros((2, 3)), np.full((2, 3), 10), term, last)
-    rates = ending_rates("LunarLander-v3", result)
+    lunar = envs.make("LunarLander-v3")[1]
+    rates = ending_rates("LunarLander-v3", result, lunar)
     assert rates == {"landed": [0.3333, 0.6667], "crashed": [0.3333, 0.3333],
                      "time_limit": [0.3333, 0.0]}
     assert format_endings(rates) == "landed 50%, crashed 33%, time limit 17%"
-    assert ending_rates("CartPole-v1", result) is None
+    assert ending_rates("CartPole-v1", result, envs.make("CartPole-v1")[1]) is None

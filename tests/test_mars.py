@@ -153,12 +153,12 @@ def test_heuristic_lands_on_flat_ground_and_random_actions_almost_never_land():
     ended = landed | bad | ending["asleep_elsewhere"] | (length >= 1000)
     assert ended.all()
     # The success rule (training metrics and evaluation) sees exactly the env's landings.
-    rule = success_fn("MarsLander-v0", 1000)
+    rule = success_fn("MarsLander-v0", PARAMS)
     terminated = landed | bad | ending["asleep_elsewhere"]
     np.testing.assert_array_equal(np.asarray(rule(ret, length, terminated, last)), landed)
     # The evaluation's endings, read from the final reward alone, are the env's own account.
     got = {k: np.asarray(f(ret, length, terminated, last))
-           for k, f in endings_fn("MarsLander-v0").items()}
+           for k, f in endings_fn("MarsLander-v0", PARAMS).items()}
     np.testing.assert_array_equal(got["landed"], landed)
     np.testing.assert_array_equal(got["crashed"], bad & ~landed)
     np.testing.assert_array_equal(got["asleep_off_flag"],
@@ -194,6 +194,35 @@ def test_a_lander_asleep_off_the_flag_ends_the_episode_or_sleeps_on_until_an_eng
     # The main engine's impulse wakes it (Box2D's wake=True) and lifts the hull.
     _, s3, r, term, _ = STEP(KEYS[2], s2, jnp.int32(2), stays)
     assert bool(s3.physics.awake) and float(s3.physics.bodies.v[0, 1]) > 0.0 and not bool(term)
+
+
+def test_the_terminal_rewards_are_params_and_the_endings_are_read_under_them():
+    """A landed lander (the flat batch's) and the same state with hull contact: under
+    `landing_bonus=321.5, crash_penalty=-654.25` the env pays those, and the ending rules read
+    the final rewards under those params; under the spec's params a final 321.5 is no landing
+    and a final 150 is one."""
+    (_, _, _, ending), _, (_, states) = flat_batch()
+    i = int(np.argmax(ending["landed"]))
+    landed = jax.tree.map(lambda x: x[i], states)
+    env = mars.MarsLander()
+    spec = PARAMS.replace(roughness=0.0)
+    other = spec.replace(landing_bonus=321.5, crash_penalty=-654.25)
+    obs = env.get_obs(landed, other)
+    r, done, _, info = env.outcome(obs, landed, 0.0, 0.0, other)
+    assert bool(info["landed"]) and bool(done) and float(r) == 321.5
+    r, done, _, info = env.outcome(obs, landed.replace(game_over=True), 0.0, 0.0, other)
+    assert bool(info["crashed"]) and not bool(info["landed"]) and float(r) == -654.25
+    assert float(env.outcome(obs, landed, 0.0, 0.0, spec)[0]) == 150.0
+    last = jnp.array([321.5, -654.25, 150.0, -200.0], jnp.float32)
+    args = (jnp.zeros(4), jnp.full(4, 300), jnp.ones(4, bool), last)
+    got = {k: np.asarray(f(*args)) for k, f in endings_fn("MarsLander-v0", other).items()}
+    np.testing.assert_array_equal(got["landed"], [True, False, False, False])
+    np.testing.assert_array_equal(got["crashed"], [False, True, False, False])
+    np.testing.assert_array_equal(got["asleep_off_flag"], [False, False, True, True])
+    np.testing.assert_array_equal(np.asarray(success_fn("MarsLander-v0", other)(*args)),
+                                  got["landed"])
+    np.testing.assert_array_equal(np.asarray(success_fn("MarsLander-v0", spec)(*args)),
+                                  [False, False, True, False])
 
 
 def test_continuous_heuristic_lands_on_rough_ground_sometimes():

@@ -19,7 +19,7 @@ observation's normalised units; d = the distance to the flag, sqrt(s0^2 + s1^2))
     reward = phi - phi_prev + (0.5 if d <= 0.05 else 0.3 if d <= 0.1 else -0.1)
              - 0.05 main power - 0.001 side power    (`main_engine_cost`, `side_engine_cost`)
     crash (hull contact), out of frame (|s0'| >= 1 in world x, or above 1.3 x the viewport): -200
-    landed: +150, terminal.
+    landed: +150, terminal.     (`crash_penalty`, `landing_bonus`)
 `zone_bonus_scale` (1: the spec) scales the +0.5 / +0.3; at 1, a lander hovering on the flag for
 a whole episode is paid more (up to +500) than one that lands (+150).
 **Landed** means: both legs touching the ground (Box2D's IsTouching, not the contact flags), no hull contact, the island asleep by Box2D's rule (all
@@ -49,8 +49,8 @@ from envs.lander.lunar_lander import (
 from envs.lander.lunar_lander import heuristic as lunar_heuristic
 
 static = functools.partial(struct.field, pytree_node=False)
-# The terminal rewards, paid instead of the step's reward (jaxrl.success reads an episode's
-# ending from them).
+# The spec's terminal rewards, paid instead of the step's reward (the params' defaults;
+# jaxrl.success reads an episode's ending from the params' values).
 LANDING_BONUS, CRASH_PENALTY = 150.0, -200.0
 # |x - flag_x| in observation units (0.5 m): the landing rule's zone and the +0.5 zone.
 LANDING_ZONE = 0.05
@@ -96,6 +96,12 @@ class MarsLanderParams(LunarLanderParams):
     # the flag loses almost nothing by the pulses that keep it awake. Leaves: one compiled step.
     main_engine_cost: float = 0.05
     side_engine_cost: float = 0.001
+    # The terminal rewards (the spec's +150 and -200). Other values change what an agent is
+    # trained on, not what counts as landed; jaxrl.success reads the endings from these. With
+    # gamma 0.99 a landing 250 steps away is worth (150 + 200) x 0.99^250 = 28 over a crash:
+    # a larger gap asks for a more careful approach. Leaves: one compiled step for any value.
+    landing_bonus: float = LANDING_BONUS
+    crash_penalty: float = CRASH_PENALTY
 
 
 def mars_terrain(key, params):
@@ -195,8 +201,8 @@ class MarsLander(LunarLander):
         legs_down = state.physics.leg_touching.any(axis=1).all()
         landed = asleep & legs_down & ~state.game_over & \
             (jnp.abs(px - state.flag[0]) <= LANDING_ZONE * params.width / 2)
-        reward = jnp.where(crashed, CRASH_PENALTY, reward)
-        reward = jnp.where(landed, LANDING_BONUS, reward)
+        reward = jnp.where(crashed, params.crash_penalty, reward)
+        reward = jnp.where(landed, params.landing_bonus, reward)
         info = {"landed": landed, "crashed": state.game_over, "out_of_bounds": out,
                 "asleep_elsewhere": asleep & ~landed}
         stop = jnp.where(params.sleep_ends_episode, asleep, landed)
