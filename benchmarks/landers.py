@@ -1,10 +1,11 @@
 """Both landers solved by every agent: train N seeds vmapped per (algorithm, lander), evaluate
 50 greedy episodes per seed, and print how fast and how well each learned.
 
-Columns: training episodes (and env steps) until the moving average of the training return over
-at least the last 100 episodes first reached the solve line (200 for LunarLander, gymnasium's
-threshold; 100 for the Mars lander: a landing pays +150, so 100 needs most episodes to land),
-measured at chunk granularity (the loop reports each chunk's finished episodes and their mean
+Columns: training episodes (and env steps) until the moving average over at least the last 100
+training episodes first reached the solve line: for LunarLander a return of 200 (gymnasium's
+threshold); for the Mars lander a landing rate of 60% (the report's DQN, 30 of 50: a return
+line would not do, since hovering on the flag pays up to +500 and a landing +150), measured at
+chunk granularity (the loop reports each chunk's finished episodes and their mean
 return); successes out of the evaluation episodes (50) per seed (LunarLander: return >= 200;
 Mars: landed, the spec's rule); the evaluation episodes still flying at the episode limit ("at
 limit": a lander that hovers rather than lands) and those that crashed (hull contact or out of
@@ -41,26 +42,29 @@ RUNS = [("dqn", "LunarLander-v3"), ("reinforce", "LunarLander-v3"), ("a2c", "Lun
         ("a3c", "LunarLander-v3"), ("ddpg", "LunarLanderContinuous-v3"),
         ("dqn", "MarsLander-v0"), ("reinforce", "MarsLander-v0"), ("a3c", "MarsLander-v0"),
         ("a2c", "MarsLander-v0"), ("ddpg", "MarsLanderContinuous-v0")]
-SOLVE_LINE = {"LunarLander": 200.0, "MarsLander": 100.0}
+# The solve line per lander: (the summed per-chunk metric averaged per episode, the line).
+SOLVE_LINE = {"LunarLander": ("return_sum", 200.0), "MarsLander": ("successes", 0.6)}
 EVAL_EPISODES = 50
 # Agents whose policy is a distribution: they are also evaluated with sampled actions.
 STOCHASTIC = ("reinforce", "a2c", "a3c", "ppo")
 
 
-def solve_line(env_id: str) -> float:
+def solve_line(env_id: str) -> tuple[str, float]:
+    """(metric, line): the moving average of `metric` per episode that counts as solved."""
     return SOLVE_LINE["MarsLander" if env_id.startswith("Mars") else "LunarLander"]
 
 
-def episodes_to_solve(history, line: float, window: int = 100):
-    """(episodes, env steps per seed) when the moving average over the newest whole chunks that
-    hold >= `window` episodes first reached `line`, per seed; None where it never did."""
+def episodes_to_solve(history, line: float, window: int = 100, metric: str = "return_sum"):
+    """(episodes, env steps per seed) when the moving average of `metric` per episode (a summed
+    chunk metric: the return, or the successes for a success rate) over the newest whole chunks
+    that hold >= `window` episodes first reached `line`, per seed; None where it never did."""
     if not history:
         return []
     seeds = len(np.atleast_1d(history[0].metrics["episodes"]))
     out = []
     for s in range(seeds):
         counts = [float(np.atleast_1d(h.metrics["episodes"])[s]) for h in history]
-        sums = [float(np.atleast_1d(h.metrics["return_sum"])[s]) for h in history]
+        sums = [float(np.atleast_1d(h.metrics[metric])[s]) for h in history]
         found, total = None, 0.0
         for i in range(len(history)):
             total += counts[i]
@@ -78,7 +82,8 @@ def member_rows(summary, algo, env_id, seeds, eval_episodes, sampled=None):
     """One result row per sweep member of a training summary (runs are member-major: run r is
     member r // seeds); one row when the run had no sweep. `sampled`: (return per run, success
     rate per run or None) of the sampled-action evaluation."""
-    solved = episodes_to_solve(summary["history"], solve_line(env_id))
+    metric, line = solve_line(env_id)
+    solved = episodes_to_solve(summary["history"], line, metric=metric)
     returns = summary["eval_return_per_seed"]
     success = summary["eval_success_rate_per_seed"] or [float("nan")] * len(returns)
     at_limit = summary["eval_time_limit_rate_per_seed"]
@@ -93,7 +98,8 @@ def member_rows(summary, algo, env_id, seeds, eval_episodes, sampled=None):
             "sweep": {k: v for k, v in member.items() if not k.startswith("eval_")},
             "env_steps_per_seed": summary["env_steps_per_seed"],
             "stopped_by_time_limit": summary["stopped_by_time_limit"],
-            "solve_line": solve_line(env_id), "seeds_solved": len(found),
+            "solve_line": line, "solve_metric": "landing rate" if metric == "successes"
+            else "return", "seeds_solved": len(found),
             "episodes_to_solve_median": float(np.median([s[0] for s in found])) if found else None,
             "steps_to_solve_median": float(np.median([s[1] for s in found])) if found else None,
             "eval_episodes": eval_episodes,

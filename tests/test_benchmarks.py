@@ -95,6 +95,18 @@ def test_landers_moving_average_to_the_solve_line_by_hand():
     history = [chunk(0, [60, 60], [100, 0]), chunk(1, [60, 60], [250, 0]),
                chunk(2, [60, 60], [300, 0])]
     assert landers.episodes_to_solve(history, 200.0) == [(180, 3000), None]
+    # Mars: a landing rate. Seed 0 lands 30 of 60, then 60 of 60 -> newest 120: 90 / 120 =
+    # 0.75 >= 0.6 at 120 episodes; seed 1 lands 40 of 100 twice (0.4) and never gets there,
+    # though its mean return (hovering on the flag) of 400 passes a return line of 200.
+    def landings(i, episodes, landed):
+        e = np.array(episodes, float)
+        return ChunkInfo(i, 4, (i + 1) * 1000, 0.0, {"episodes": e, "return_sum": 400 * e,
+                                                      "successes": np.array(landed, float)})
+
+    mars = [landings(0, [60, 100], [30, 40]), landings(1, [60, 100], [60, 40])]
+    assert landers.solve_line("MarsLander-v0") == ("successes", 0.6)
+    assert landers.episodes_to_solve(mars, 0.6, metric="successes") == [(120, 2000), None]
+    assert landers.episodes_to_solve(mars, 200.0) == [(120, 2000), (100, 1000)]
 
 
 def test_landers_splits_a_sweep_into_one_row_per_member():
