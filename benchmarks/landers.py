@@ -152,13 +152,14 @@ def run_one(algo, env_id, seeds, out, total_steps=None, extra=(), eval_episodes=
 
         if can_render(env_id):
             best = int(np.argmax(summary["eval_return_per_seed"]))
-            path, ret, length = save_episode_gif(
+            path, ret, length, gif_endings = save_episode_gif(
                 env_id, s.env, s.env_params, s.algo, summary["states"], best,
                 os.path.join(out_dir, "landing.gif"), jax.random.key(run.seed + 11),
                 episodes=gif_episodes)
             for r in rows:
                 r["gif"] = {"path": path, "run_index": best, "episodes": gif_episodes,
-                            "return": float(ret), "length": float(length)}
+                            "return": float(ret), "length": float(length),
+                            "endings": gif_endings}
     return rows
 
 

@@ -161,41 +161,49 @@ def evaluate_seeds(algo, env, env_params, states, key, num_episodes: int = 32, g
 # --------------------------------------------------------------------------------------------
 # python -m jaxrl.evaluate RUN_DIR
 # --------------------------------------------------------------------------------------------
-def record_episode(env, env_params, act, policy_params, key, renderer, max_frames: int = 1000):
-    """One greedy episode of one seed, drawn frame by frame: (frames, return, length)."""
+def episode_recorder(env, env_params, act, policy_params, renderer, max_frames: int = 1000):
+    """`record(key)`: one greedy episode of one seed, drawn frame by frame, as (frames,
+    return, length, terminated, final reward). Reset, step and policy are compiled once, for
+    every episode it records."""
     import numpy as np
 
     from envs.core import Box
 
     space = env.action_space(env_params)
     limit = int(env_params.max_steps_in_episode)
+    reset = jax.jit(lambda k: env.reset(k, env_params))
     step = jax.jit(lambda k, s, a: env.step_env(k, s, a, env_params))
     policy = jax.jit(lambda o, k: act(policy_params, o, k, True))
-    k_reset, key = jax.random.split(key)
-    obs, state = jax.jit(env.reset)(k_reset, env_params)
-    frames, total, t = [], 0.0, 0
-    while t < limit:
-        key, k_act, k_env = jax.random.split(key, 3)
-        action = policy(obs, k_act)
-        if isinstance(space, Box):
-            action = jnp.clip(action, space.low, space.high)
+
+    def record(key):
+        k_reset, key = jax.random.split(key)
+        obs, state = reset(k_reset)
+        frames, total, t, terminated, reward = [], 0.0, 0, False, 0.0
+        while t < limit:
+            key, k_act, k_env = jax.random.split(key, 3)
+            action = policy(obs, k_act)
+            if isinstance(space, Box):
+                action = jnp.clip(action, space.low, space.high)
+            if len(frames) < max_frames:
+                frames.append(renderer(state, action))
+            obs, state, reward, terminated, _ = step(k_env, state, action)
+            total, t = total + float(reward), t + 1
+            if bool(terminated):
+                break
         if len(frames) < max_frames:
-            frames.append(renderer(state, action))
-        obs, state, reward, terminated, _ = step(k_env, state, action)
-        total, t = total + float(reward), t + 1
-        if bool(terminated):
-            break
-    if len(frames) < max_frames:
-        frames.append(renderer(state, None))
-    return np.stack(frames), total, t
+            frames.append(renderer(state, None))
+        return np.stack(frames), total, t, bool(terminated), float(reward)
+
+    return record
 
 
 def save_episode_gif(env_id: str, env, env_params, algo, states, index: int, path: str, key,
                      max_frames: int = 600, fps: int = 30, episodes: int = 1):
     """Render greedy episodes of run `index` of the batched agent `states` to a GIF at `path`:
     `episodes` of them one after another (keys split from `key`, none picked), up to
-    `max_frames` frames each. Returns (path, return, length), the mean over the episodes
-    where there are several."""
+    `max_frames` frames each. Returns (path, return, length, endings): the mean return and
+    length over the episodes, and how each one ended (`jaxrl.success.endings_fn`: "landed",
+    "crashed", ...; None for envs without endings), so a reader knows what the GIF shows."""
     import numpy as np
 
     from envs.render import Renderer, save_gif
@@ -204,14 +212,18 @@ def save_episode_gif(env_id: str, env, env_params, algo, states, index: int, pat
     renderer = Renderer(env_id, env_params)
     keys = [key] if episodes == 1 else list(jax.random.split(key, episodes))
     try:
-        runs = [record_episode(env, env_params, algo.act, params, k, renderer, max_frames)
-                for k in keys]
+        record = episode_recorder(env, env_params, algo.act, params, renderer, max_frames)
+        runs = [record(k) for k in keys]
     finally:
         renderer.close()
     frames = np.concatenate([r[0] for r in runs])
     ret = float(np.mean([r[1] for r in runs]))
     length = float(np.mean([r[2] for r in runs]))
-    return save_gif(frames, path, fps), ret, length
+    rules = endings_fn(env_id, env_params)
+    endings = None if rules is None else [
+        next(name for name, rule in rules.items() if bool(rule(*map(np.asarray, r[1:]))))
+        for r in runs]
+    return save_gif(frames, path, fps), ret, length, endings
 
 
 def main(argv=None) -> int:
@@ -290,13 +302,17 @@ def main(argv=None) -> int:
     if report["endings_per_seed"]:
         print("endings: " + format_endings(report["endings_per_seed"]))
     if not args.no_gif and can_render(run.env):
-        path, ret, length = save_episode_gif(
+        path, ret, length, gif_endings = save_episode_gif(
             run.env, s.env, s.env_params, s.algo, states, args.seed_index,
             args.gif or os.path.join(args.run_dir, "episode.gif"), jax.random.key(run.seed + 11),
             args.max_frames, args.fps, args.gif_episodes)
         report["gif"] = path
+        report["gif_endings"] = gif_endings
         what = "" if args.gif_episodes == 1 else f"{args.gif_episodes} episodes, mean "
-        print(f"wrote {path}: seed {args.seed_index}, {what}{length:g} steps, return {ret:.2f}")
+        how = "" if gif_endings is None else \
+            "; " + ", ".join(e.replace("_", " ") for e in gif_endings)
+        print(f"wrote {path}: seed {args.seed_index}, {what}{length:g} steps, return {ret:.2f}"
+              + how)
     name = "eval_sampled.json" if args.sampled else "eval.json"
     tmp = os.path.join(args.run_dir, name + ".tmp")
     with open(tmp, "w") as f:

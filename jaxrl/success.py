@@ -13,6 +13,8 @@
 
 from __future__ import annotations
 
+import jax.numpy as jnp
+
 from envs.lander import lunar_lander
 
 
@@ -53,7 +55,10 @@ def endings_fn(env_id: str, params):
     if env_id in ("LunarLander-v3", "LunarLanderContinuous-v3"):
         bonus, penalty = lunar_lander.LANDING_BONUS, lunar_lander.CRASH_PENALTY
     elif env_id in ("MarsLander-v0", "MarsLanderContinuous-v0"):
-        bonus, penalty = params.landing_bonus, params.crash_penalty
+        # As float32, the env's reward dtype: a final reward read back as a Python float (one
+        # recorded episode) then still equals a bonus like 150.1.
+        bonus, penalty = (jnp.asarray(x, jnp.float32)
+                          for x in (params.landing_bonus, params.crash_penalty))
     else:
         return None
     rules = {

@@ -66,3 +66,27 @@ def test_lunar_lander_endings_by_hand_and_none_for_other_envs():
                      "time_limit": [0.3333, 0.0]}
     assert format_endings(rates) == "landed 50%, crashed 33%, time limit 17%"
     assert ending_rates("CartPole-v1", result, envs.make("CartPole-v1")[1]) is None
+
+
+def test_a_gif_says_how_each_of_its_episodes_ended(tmp_path):
+    """LunarLander with the engines off: the lander falls and crashes (-100 last) in each
+    episode; cut at 20 steps it is still flying (time limit). CartPole has no endings."""
+    from types import SimpleNamespace
+
+    import jax.numpy as jnp
+
+    from jaxrl.evaluate import save_episode_gif
+
+    noop = SimpleNamespace(policy_params=lambda s: s, act=lambda p, o, k, greedy: jnp.int32(0))
+    env, params = envs.make("LunarLander-v3")
+    for limit, want in ((1000, ["crashed", "crashed"]), (20, ["time_limit", "time_limit"])):
+        path, ret, length, ends = save_episode_gif(
+            "LunarLander-v3", env, params.replace(max_steps_in_episode=limit), noop,
+            jnp.zeros(1), 0, str(tmp_path / f"{limit}.gif"), jax.random.key(0), max_frames=4,
+            episodes=2)
+        assert ends == want, (limit, ends, ret, length)
+        assert (length < limit) == (want[0] == "crashed")
+    env, params = envs.make("CartPole-v1")
+    *_, ends = save_episode_gif("CartPole-v1", env, params, noop, jnp.zeros(1), 0,
+                                str(tmp_path / "cp.gif"), jax.random.key(0), max_frames=4)
+    assert ends is None

@@ -223,6 +223,10 @@ def test_the_terminal_rewards_are_params_and_the_endings_are_read_under_them():
                                   got["landed"])
     np.testing.assert_array_equal(np.asarray(success_fn("MarsLander-v0", spec)(*args)),
                                   [False, False, True, False])
+    # A bonus float32 cannot hold, its final reward read back as a Python float (one recorded
+    # episode, as a GIF's): still a landing.
+    odd = endings_fn("MarsLander-v0", spec.replace(landing_bonus=150.1))["landed"]
+    assert bool(odd(0.0, 300, np.asarray(True), float(np.float32(150.1))))
 
 
 def test_continuous_heuristic_lands_on_rough_ground_sometimes():
