@@ -42,15 +42,18 @@ RUNS = [("dqn", "LunarLander-v3"), ("reinforce", "LunarLander-v3"), ("a2c", "Lun
         ("a3c", "LunarLander-v3"), ("ddpg", "LunarLanderContinuous-v3"),
         ("dqn", "MarsLander-v0"), ("reinforce", "MarsLander-v0"), ("a3c", "MarsLander-v0"),
         ("a2c", "MarsLander-v0"), ("ddpg", "MarsLanderContinuous-v0")]
-# The solve line per lander: (the summed per-chunk metric averaged per episode, the line).
-SOLVE_LINE = {"LunarLander": ("return_sum", 200.0), "MarsLander": ("successes", 0.6)}
+# The solve line per lander: (the summed per-chunk metric averaged per episode, the line, what
+# that average is called in the JSON).
+SOLVE_LINE = {"LunarLander": ("return_sum", 200.0, "return"),
+              "MarsLander": ("successes", 0.6, "landing rate")}
 EVAL_EPISODES = 50
 # Agents whose policy is a distribution: they are also evaluated with sampled actions.
 STOCHASTIC = ("reinforce", "a2c", "a3c", "ppo")
 
 
-def solve_line(env_id: str) -> tuple[str, float]:
-    """(metric, line): the moving average of `metric` per episode that counts as solved."""
+def solve_line(env_id: str) -> tuple[str, float, str]:
+    """(metric, line, name): the moving average of `metric` per episode that counts as
+    solved."""
     return SOLVE_LINE["MarsLander" if env_id.startswith("Mars") else "LunarLander"]
 
 
@@ -82,7 +85,7 @@ def member_rows(summary, algo, env_id, seeds, eval_episodes, sampled=None):
     """One result row per sweep member of a training summary (runs are member-major: run r is
     member r // seeds); one row when the run had no sweep. `sampled`: (return per run, success
     rate per run or None) of the sampled-action evaluation."""
-    metric, line = solve_line(env_id)
+    metric, line, name = solve_line(env_id)
     solved = episodes_to_solve(summary["history"], line, metric=metric)
     returns = summary["eval_return_per_seed"]
     success = summary["eval_success_rate_per_seed"] or [float("nan")] * len(returns)
@@ -98,8 +101,7 @@ def member_rows(summary, algo, env_id, seeds, eval_episodes, sampled=None):
             "sweep": {k: v for k, v in member.items() if not k.startswith("eval_")},
             "env_steps_per_seed": summary["env_steps_per_seed"],
             "stopped_by_time_limit": summary["stopped_by_time_limit"],
-            "solve_line": line, "solve_metric": "landing rate" if metric == "successes"
-            else "return", "seeds_solved": len(found),
+            "solve_line": line, "solve_metric": name, "seeds_solved": len(found),
             "episodes_to_solve_median": float(np.median([s[0] for s in found])) if found else None,
             "steps_to_solve_median": float(np.median([s[1] for s in found])) if found else None,
             "eval_episodes": eval_episodes,

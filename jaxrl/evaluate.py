@@ -219,11 +219,13 @@ def save_episode_gif(env_id: str, env, env_params, algo, states, index: int, pat
     frames = np.concatenate([r[0] for r in runs])
     ret = float(np.mean([r[1] for r in runs]))
     length = float(np.mean([r[2] for r in runs]))
-    rules = endings_fn(env_id, env_params)
-    endings = None if rules is None else [
-        next(name for name, rule in rules.items() if bool(rule(*map(np.asarray, r[1:]))))
-        for r in runs]
-    return save_gif(frames, path, fps), ret, length, endings
+    played = EpisodeResult(*(np.asarray([r[i] for r in runs], dtype)
+                             for i, dtype in ((1, np.float32), (2, np.int32), (3, bool),
+                                              (4, np.float32))))
+    flags = endings(env_id, played, env_params)  # the evaluation's rules, one per episode
+    how = None if flags is None else [next(name for name, f in flags.items() if f[i])
+                                      for i in range(len(runs))]
+    return save_gif(frames, path, fps), ret, length, how
 
 
 def main(argv=None) -> int:

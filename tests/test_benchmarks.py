@@ -104,7 +104,7 @@ def test_landers_moving_average_to_the_solve_line_by_hand():
                                                       "successes": np.array(landed, float)})
 
     mars = [landings(0, [60, 100], [30, 40]), landings(1, [60, 100], [60, 40])]
-    assert landers.solve_line("MarsLander-v0") == ("successes", 0.6)
+    assert landers.solve_line("MarsLander-v0") == ("successes", 0.6, "landing rate")
     assert landers.episodes_to_solve(mars, 0.6, metric="successes") == [(120, 2000), None]
     assert landers.episodes_to_solve(mars, 200.0) == [(120, 2000), (100, 1000)]
 
