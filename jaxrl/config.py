@@ -295,14 +295,15 @@ def _validate(run: RunConfig, algo_cfg, env, env_params) -> None:
         raise ConfigError(
             f"{run.algo} needs a {other} action space but {run.env} has a {kind} one"
         )
+    zero_means_unset = ZERO_MEANS_UNSET + getattr(algo_cfg, "zero_means_unset", ())
     for f in dataclasses.fields(algo_cfg):
         value = getattr(algo_cfg, f.name)
         flag = "--" + f.name.replace("_", "-")
         if isinstance(value, bool):
             continue
-        if isinstance(value, int) and f.name in ZERO_MEANS_UNSET and value < 0:
+        if isinstance(value, int) and f.name in zero_means_unset and value < 0:
             raise ConfigError(f"{flag} must be >= 0 (0: unset), got {value}")
-        if isinstance(value, int) and f.name not in ZERO_MEANS_UNSET and value <= 0:
+        if isinstance(value, int) and f.name not in zero_means_unset and value <= 0:
             raise ConfigError(f"{flag} must be positive, got {value}")
         if isinstance(value, float):
             if value != value or value in (float("inf"), float("-inf")):

@@ -1,8 +1,11 @@
 """The training loop: one compile for many seeds, reproducibility, metric reduction, chunking."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 import envs
 from jaxrl import loop
@@ -96,6 +99,34 @@ def test_reinforce_returns_are_complete_only_inside_finished_episodes():
     returns, complete = reinforce.monte_carlo_returns(traj, 0.5)
     np.testing.assert_allclose(returns[:3, 0], [1 + 0.5 + 0.25, 1.5, 1.0])
     np.testing.assert_array_equal(complete[:, 0], [True, True, True, False, False])
+
+
+def test_episodic_reinforce_counts_the_episodes_sure_to_end_in_the_window():
+    # Two envs, 6 steps: env 0's episodes end at steps 1 and 4, env 1's at step 5 (truncated).
+    done = jnp.array([[0, 0], [1, 0], [0, 0], [0, 0], [1, 0], [0, 1]], bool)
+    np.testing.assert_array_equal(reinforce.episode_starts(_episodes(done, done)),
+                                  [[0, 0], [0, 0], [2, 0], [2, 0], [2, 0], [5, 0]])
+    # Every update resets the envs. At a 500-step window (CartPole's limit, rollout_len 0) each
+    # of 4 envs finishes exactly one counted episode per update; at 1,000 steps, every episode
+    # that starts by step 500 counts; run on across windows, those that fit in one.
+    env, params = envs.make("CartPole-v1")
+    counts, used = {}, {}
+    for episodic, rollout_len in ((True, 0), (True, 1000), (False, 500)):
+        cfg = reinforce.ReinforceConfig(num_envs=4, episodic=episodic, rollout_len=rollout_len)
+        algo = reinforce.make(env, params, cfg)
+        trainer = loop.make_train(algo, 1, 2)
+        _, history = loop.run(trainer, trainer.init(jax.random.key(0)), num_chunks=1)
+        counts[episodic, rollout_len] = float(history[-1].metrics["episodes"][0])
+        used[episodic, rollout_len] = float(history[-1].metrics["used_fraction"][0])
+        assert algo.steps_per_update == 4 * (rollout_len or 500)
+    assert counts[True, 0] == 2 * 4
+    assert counts[True, 1000] > 2 * 4 * 10  # early CartPole episodes last ~20 steps
+    assert counts[False, 500] > 2 * 4 * 10
+    assert used[True, 0] < 0.2 < 0.4 < used[True, 1000]  # a longer window loses fewer steps
+    short = reinforce.ReinforceConfig(num_envs=4, rollout_len=200, episodic=True)
+    with pytest.raises(ValueError, match="episode limit"):
+        reinforce.make(env, params, short)
+    reinforce.make(env, params, dataclasses.replace(short, episodic=False))
 
 
 def _episodes(done, success):

@@ -1,17 +1,32 @@
 """REINFORCE: Monte-Carlo policy gradient (Williams 1992), with an optional baseline.
 
-Every update rolls out `rollout_len` steps in `num_envs` envs (the envs run on across updates),
-computes each step's discounted return-to-go inside its episode, and takes one gradient step on
--E[log pi(a|s) (G - b)]. Only steps whose episode ends inside the rollout carry a complete
-Monte-Carlo return; the steps of an episode still running when the rollout stops are masked out
-of the loss (their returns would be truncated, i.e. biased), so `rollout_len` should be at least
-the episode limit. Baselines: "value" (a learned V(s), trained on the same returns), "mean" (the
-batch mean return) or "none". `normalize_returns` standardises the advantages per batch.
+Every update rolls out `rollout_len` steps in `num_envs` envs, computes each step's discounted
+return-to-go inside its episode, and takes one gradient step on -E[log pi(a|s) (G - b)]. Only
+steps whose episode ends inside the rollout carry a complete Monte-Carlo return; the steps of an
+episode still running when the rollout stops are masked out of the loss (their returns would be
+truncated, i.e. biased).
+
+Which episodes count. By default the envs run on across updates and every episode that fits
+inside one window counts. That keeps most of the steps, but weighs against long episodes: one of
+length l fits with a chance of about (rollout_len - l) / rollout_len, and one longer than the
+window never does (on LunarLander with 500-step windows, an episode that hovers to the 1,000-step
+limit never counts). `episodic` removes that bias: every env is reset at the start of each
+rollout, and the episodes that count are those that start in its first `rollout_len - limit + 1`
+steps, where `limit` is the env's episode limit. Each of them must end inside the window, and
+which of them count depends only on when they start, never on how long they last. At
+`rollout_len == limit` that is each env's first episode, the textbook batch of whole episodes; a
+longer window loses fewer of its steps (those after the last counted episode ends). Measured on
+LunarLander-v3 (CPU, 1M steps, 2 seeds, benchmarks/RESULTS.md), the biased windows learn faster:
+the short episodes they keep are the landings and crashes.
+
+Baselines: "value" (a learned V(s), trained on the same returns), "mean" (the batch mean return)
+or "none". `normalize_returns` standardises the advantages per batch.
 """
 
 from __future__ import annotations
 
 import dataclasses
+from typing import ClassVar
 
 import jax
 import jax.numpy as jnp
@@ -27,7 +42,7 @@ from jaxrl.agents.common import (
     make_optimizer,
     num_updates_for,
 )
-from jaxrl.rollout import Transition, episode_metrics, rollout, vec_env_for
+from jaxrl.rollout import EnvCarry, Transition, episode_metrics, rollout, vec_env_for
 
 BASELINES = ("value", "mean", "none")
 
@@ -35,7 +50,9 @@ BASELINES = ("value", "mean", "none")
 @dataclasses.dataclass(frozen=True)
 class ReinforceConfig:
     num_envs: int = field(16, "parallel environments")
-    rollout_len: int = field(500, "env steps per env between updates (>= the episode limit)")
+    rollout_len: int = field(0, "env steps per env between updates (0: the env's episode limit)")
+    episodic: bool = field(False, "reset the envs before each rollout and learn from the episodes "
+                                 "sure to end inside it (else envs run on across updates)")
     baseline: str = field("value", "baseline: value, mean or none")
     normalize_returns: bool = field(True, "standardise the advantages per batch")
     hidden: tuple[int, ...] = field((64, 64), "hidden layer widths")
@@ -46,6 +63,7 @@ class ReinforceConfig:
     ent_coef: float = field(0.0, "entropy bonus coefficient")
     vf_coef: float = field(0.5, "value loss coefficient (baseline=value)")
     max_grad_norm: float = field(1.0, "global gradient-norm clip")
+    zero_means_unset: ClassVar[tuple[str, ...]] = ("rollout_len",)  # 0: the episode limit
 
 
 def monte_carlo_returns(traj: Transition, gamma):
@@ -60,6 +78,14 @@ def monte_carlo_returns(traj: Transition, gamma):
 
     _, complete = jax.lax.scan(seen_end, jnp.zeros_like(done[0]), done, reverse=True)
     return returns, complete.astype(bool)
+
+
+def episode_starts(traj: Transition):
+    """[T, N] int: the step at which each step's episode began in this rollout."""
+    done = traj.terminated | traj.truncated
+    t = jnp.arange(done.shape[0])[:, None]
+    began = jnp.concatenate([jnp.ones_like(done[:1]), done[:-1]], axis=0)  # a new episode at t
+    return jax.lax.cummax(jnp.where(began, t, 0), axis=0)
 
 
 def reinforce_loss(ac, params, traj, returns, mask, hp, baseline, normalize):
@@ -89,9 +115,21 @@ def make(env, env_params, config: ReinforceConfig = ReinforceConfig(),
          total_steps: int | None = None) -> Algorithm:
     if config.baseline not in BASELINES:
         raise ValueError(f"unknown baseline {config.baseline!r}; choose one of {BASELINES}")
+    limit = getattr(env_params, "max_steps_in_episode", None)
+    limit = None if limit is None else int(limit)
+    rollout_len = config.rollout_len or limit
+    if not rollout_len:
+        raise ValueError("this env states no episode limit: give REINFORCE a rollout_len")
+    if config.episodic and limit is None:
+        raise ValueError("episodic REINFORCE needs the env's episode limit (max_steps_in_episode)")
+    if config.episodic and rollout_len < limit:
+        raise ValueError(f"episodic REINFORCE needs rollout_len >= the episode limit ({limit}), "
+                         f"got {rollout_len}: a longer episode could never count "
+                         "(or: not episodic)")
+    latest_start = rollout_len - limit if config.episodic else None
     vec_env = vec_env_for(env, env_params, config.num_envs)
     ac = ActorCritic(vec_env, config.hidden, config.activation)
-    num_updates = num_updates_for(total_steps, config.num_envs * config.rollout_len)
+    num_updates = num_updates_for(total_steps, config.num_envs * rollout_len)
 
     def tx(hp):
         return make_optimizer("adam", hp["max_grad_norm"])
@@ -102,8 +140,17 @@ def make(env, env_params, config: ReinforceConfig = ReinforceConfig(),
     def update(state):
         key, k_roll = jax.random.split(state.key)
         policy = lambda k, obs: ac.sample(state.params, k, obs)  # noqa: E731
-        env_carry, traj = rollout(vec_env, policy, state.env, k_roll, config.rollout_len)
+        env_start = state.env
+        if config.episodic:
+            k_reset, k_roll = jax.random.split(k_roll)
+            obs, env_state = vec_env.reset(k_reset)
+            env_start = EnvCarry(env_state, obs)
+        env_carry, traj = rollout(vec_env, policy, env_start, k_roll, rollout_len)
         returns, mask = monte_carlo_returns(traj, state.hp["gamma"])
+        if config.episodic:  # only episodes sure to end in the window: their length picks none
+            counted = episode_starts(traj) <= latest_start
+            mask = mask & counted
+            traj = traj.replace(episode_done=traj.episode_done & counted)
         if vec_env.masks_steps:  # a batch env's reset step (Atari) is no transition of the game
             mask = mask & traj.valid
         grads, metrics = jax.grad(reinforce_loss, argnums=1, has_aux=True)(
@@ -125,6 +172,6 @@ def make(env, env_params, config: ReinforceConfig = ReinforceConfig(),
         update=update,
         act=ac.act,
         policy_params=lambda state: state.params,
-        steps_per_update=config.num_envs * config.rollout_len,
+        steps_per_update=config.num_envs * rollout_len,
         vmap_seeds=not getattr(vec_env, "is_batch_env", False),
     )
