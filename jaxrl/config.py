@@ -120,6 +120,10 @@ PRESETS[("dqn", "MarsLander-v0")].update(eps_end=0.02, exploration_fraction=0.1)
 # episodes: landed 39 and 41 (gamma 0.99), against 21 and 30 without either (gamma 0.98) and
 # the report's 30. 300k x 4 seeds: 82 of 128 against 40 (benchmarks/RESULTS.md).
 PRESETS[("dqn", "MarsLander-v0")].update(layer_norm=True, env_params={"observe_rest": True})
+# REINFORCE on Mars: episodic batches (32 envs x 2,000 steps, the episodes that start by step
+# 1,000). CPU, 10M steps, 2 seeds, 50 greedy episodes: landed 21 and 0 (the other seed hovers on
+# the flag to the limit), against 0 and 0 (all crashed) for 64 envs x 500 steps run on.
+PRESETS[("reinforce", "MarsLander-v0")].update(num_envs=32, rollout_len=2000, episodic=True)
 # The Ant: Brax PPO's published settings (4096 envs; 2048 x 32 sequences of 5 steps per batch =
 # 4096 envs x 80 steps; 4 epochs of 32 minibatches; discount 0.97; lr 3e-4; entropy 1e-2; reward
 # scaling 10; normalised observations; clip 0.3), with one 80-step rollout per env.
