@@ -122,7 +122,8 @@ PRESETS[("dqn", "MarsLander-v0")].update(eps_end=0.02, exploration_fraction=0.1)
 PRESETS[("dqn", "MarsLander-v0")].update(layer_norm=True, env_params={"observe_rest": True})
 # REINFORCE on Mars: episodic batches (32 envs x 2,000 steps, the episodes that start by step
 # 1,000). CPU, 10M steps, 2 seeds, 50 greedy episodes: landed 21 and 0 (the other seed hovers on
-# the flag to the limit), against 0 and 0 (all crashed) for 64 envs x 500 steps run on.
+# the flag to the limit), against 8 and 0 for the same windows run on (9.4M) and 0 and 0 (all
+# crashed) for 64 envs x 500 steps run on.
 PRESETS[("reinforce", "MarsLander-v0")].update(num_envs=32, rollout_len=2000, episodic=True)
 # The Ant: Brax PPO's published settings (4096 envs; 2048 x 32 sequences of 5 steps per batch =
 # 4096 envs x 80 steps; 4 epochs of 32 minibatches; discount 0.97; lr 3e-4; entropy 1e-2; reward

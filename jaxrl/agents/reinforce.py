@@ -15,9 +15,10 @@ rollout, and the episodes that count are those that start in its first `rollout_
 steps, where `limit` is the env's episode limit. Each of them must end inside the window, and
 which of them count depends only on when they start, never on how long they last. At
 `rollout_len == limit` that is each env's first episode, the textbook batch of whole episodes; a
-longer window loses fewer of its steps (those after the last counted episode ends). Measured on
-LunarLander-v3 (CPU, 1M steps, 2 seeds, benchmarks/RESULTS.md), the biased windows learn faster:
-the short episodes they keep are the landings and crashes.
+longer window loses fewer of its steps (those after the last counted episode ends). Measured
+(CPU, 2 seeds, benchmarks/RESULTS.md): on LunarLander-v3 the biased windows learn faster (the
+short episodes they keep are the landings and crashes); on MarsLander-v0, where agents learn to
+hover to the limit, episodic batches landed 21 of 50 in one seed, the windows 3 at most.
 
 Baselines: "value" (a learned V(s), trained on the same returns), "mean" (the batch mean return)
 or "none". `normalize_returns` standardises the advantages per batch.
@@ -125,7 +126,7 @@ def make(env, env_params, config: ReinforceConfig = ReinforceConfig(),
     if config.episodic and rollout_len < limit:
         raise ValueError(f"episodic REINFORCE needs rollout_len >= the episode limit ({limit}), "
                          f"got {rollout_len}: a longer episode could never count "
-                         "(or: not episodic)")
+                         "(or run it without episodic)")
     latest_start = rollout_len - limit if config.episodic else None
     vec_env = vec_env_for(env, env_params, config.num_envs)
     ac = ActorCritic(vec_env, config.hidden, config.activation)
