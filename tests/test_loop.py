@@ -127,6 +127,11 @@ def test_episodic_reinforce_counts_the_episodes_sure_to_end_in_the_window():
     with pytest.raises(ValueError, match="episode limit"):
         reinforce.make(env, params, short)
     reinforce.make(env, params, dataclasses.replace(short, episodic=False))
+    # rollout_len 0: the limit when episodic; windows that run on keep at least 500 steps.
+    mc, mc_params = envs.make("MountainCar-v0")  # a 200-step limit
+    for episodic, steps in ((True, 200), (False, 500)):
+        cfg = reinforce.ReinforceConfig(num_envs=1, episodic=episodic)
+        assert reinforce.make(mc, mc_params, cfg).steps_per_update == steps
 
 
 def _episodes(done, success):

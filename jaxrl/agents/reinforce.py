@@ -51,7 +51,8 @@ BASELINES = ("value", "mean", "none")
 @dataclasses.dataclass(frozen=True)
 class ReinforceConfig:
     num_envs: int = field(16, "parallel environments")
-    rollout_len: int = field(0, "env steps per env between updates (0: the env's episode limit)")
+    rollout_len: int = field(0, "env steps per env between updates (0: the env's episode "
+                                "limit, and at least 500 when not episodic)")
     episodic: bool = field(False, "reset the envs before each rollout and learn from the episodes "
                                  "sure to end inside it (else envs run on across updates)")
     baseline: str = field("value", "baseline: value, mean or none")
@@ -118,15 +119,13 @@ def make(env, env_params, config: ReinforceConfig = ReinforceConfig(),
         raise ValueError(f"unknown baseline {config.baseline!r}; choose one of {BASELINES}")
     limit = getattr(env_params, "max_steps_in_episode", None)
     limit = None if limit is None else int(limit)
-    rollout_len = config.rollout_len or limit
-    if not rollout_len:
-        raise ValueError("this env states no episode limit: give REINFORCE a rollout_len")
+    rollout_len = config.rollout_len or (limit if config.episodic else max(limit or 0, 500))
     if config.episodic and limit is None:
         raise ValueError("episodic REINFORCE needs the env's episode limit (max_steps_in_episode)")
     if config.episodic and rollout_len < limit:
         raise ValueError(f"episodic REINFORCE needs rollout_len >= the episode limit ({limit}), "
                          f"got {rollout_len}: a longer episode could never count "
-                         "(or run it without episodic)")
+                         "(--rollout-len 0 takes the limit)")
     latest_start = rollout_len - limit if config.episodic else None
     vec_env = vec_env_for(env, env_params, config.num_envs)
     ac = ActorCritic(vec_env, config.hidden, config.activation)
