@@ -18,7 +18,7 @@ which of them count depends only on when they start, never on how long they last
 longer window loses fewer of its steps (those after the last counted episode ends). Measured
 (CPU, 2 seeds, benchmarks/RESULTS.md): on LunarLander-v3 the biased windows learn faster (the
 short episodes they keep are the landings and crashes); on MarsLander-v0, where agents learn to
-hover to the limit, episodic batches landed 21 of 50 in one seed, the windows 3 at most.
+hover to the limit, episodic batches landed 21 of 50 in one seed, 2,000-step windows run on 8.
 
 Baselines: "value" (a learned V(s), trained on the same returns), "mean" (the batch mean return)
 or "none". `normalize_returns` standardises the advantages per batch.
