@@ -86,12 +86,12 @@ def test_reset_observes_the_flag_and_free_fall_follows_gravity():
     np.testing.assert_allclose(vy, params.gravity * 21 / params.fps, rtol=1e-4)
 
 
-def batch_runs(continuous: bool, n_heuristic: int, n_random: int, roughness: float):
+def batch_runs(continuous: bool, n_heuristic: int, n_random: int, roughness: float, **changes):
     """One compiled batch: the retargeted heuristic on n_heuristic episodes, uniform random actions
     on n_random; it stops when every episode has ended. Returns per episode: return, length,
     final reward and the ending's info, then the final observations and states."""
     env = mars.MarsLanderContinuous() if continuous else mars.MarsLander()
-    params = PARAMS.replace(roughness=roughness)
+    params = PARAMS.replace(roughness=roughness, **changes)
     space = env.action_space(params)
     n = n_heuristic + n_random
     use = jnp.arange(n) < n_heuristic
@@ -99,7 +99,7 @@ def batch_runs(continuous: bool, n_heuristic: int, n_random: int, roughness: flo
 
     def step(key, obs, state, done, use_heuristic):
         k_act, k_step = jax.random.split(key)
-        a = jnp.where(use_heuristic, mars.heuristic(obs, continuous), space.sample(k_act))
+        a = jnp.where(use_heuristic, mars.heuristic(obs, continuous, params), space.sample(k_act))
         obs2, state2, r, term, info = env.step_env(k_step, state, a, params)
         end = ~done & (term | (state2.time >= params.max_steps_in_episode))
         keep = lambda new, old: jnp.where(done, old, new)  # noqa: E731
@@ -235,6 +235,83 @@ def test_continuous_heuristic_lands_on_rough_ground_sometimes():
     assert 0.1 < ending["landed"].mean() < 0.95 and ending["crashed"].mean() < 0.3
 
 
+def test_a_moving_flag_travels_at_its_speed_and_turns_back_at_the_ends_of_its_track():
+    track = jnp.array([2.0, 4.0, 0.5], jnp.float32)  # lo, hi (m), velocity (m/s)
+    x, xs, vs = jnp.float32(3.9), [], []
+    for _ in range(500):
+        x, track = mars.move_flag(x, track, 0.02)
+        xs.append(float(x))
+        vs.append(float(track[2]))
+    xs, vs = np.array(xs), np.array(vs)
+    assert 2.0 <= xs.min() and xs.max() <= 4.0
+    turns = np.flatnonzero(np.diff(np.sign(vs)) != 0) + 1
+    # 0.01 m a step: 3.9 -> 4.0 (turn), -> 2.0 (turn), -> 4.0 (turn) within 500 steps.
+    assert len(turns) == 3, turns
+    np.testing.assert_allclose(xs[turns - 1], [4.0, 2.0, 4.0], atol=0.011)
+    steady = np.ones(len(xs) - 1, bool)
+    steady[turns - 1] = False  # the steps that reflected
+    np.testing.assert_allclose(np.abs(np.diff(xs))[steady], 0.01, atol=2e-5)
+
+
+def test_a_moving_flag_keeps_two_and_a_half_leg_spans_of_flat_pad_centred_on_it():
+    _, fx, _ = terrains()  # the pad's centre
+    params = PARAMS.replace(flag_speed=0.25)
+    x, track = jax.vmap(mars.flag_track, in_axes=(0, 0, None))(KEYS, jnp.asarray(fx), params)
+    x, track = np.asarray(x), np.asarray(track)
+    seg = params.width / (params.chunks - 1)
+    leg_span = 2 * params.leg_away / params.scale
+    pad_half = params.pad_chunks * seg / 2
+    np.testing.assert_allclose(track[:, 0], fx - (pad_half - 1.25 * leg_span), atol=1e-4)
+    np.testing.assert_allclose(track[:, 1], fx + (pad_half - 1.25 * leg_span), atol=1e-4)
+    assert (track[:, 0] <= x).all() and (x <= track[:, 1]).all()
+    assert np.ptp(x - fx) > 2.5  # the start anywhere on the 2.67 m track
+    np.testing.assert_allclose(np.abs(track[:, 2]), 0.25)
+    assert 0.4 < (track[:, 2] > 0).mean() < 0.6
+    # A pad narrower than 2.5 leg spans leaves the flag standing at its centre.
+    x2, track2 = mars.flag_track(KEYS[0], jnp.float32(10.0), params.replace(pad_chunks=2))
+    assert float(x2) == 10.0 and np.asarray(track2).tolist() == [10.0, 10.0, 0.0]
+
+
+def test_a_heuristic_leading_a_moving_flag_lands_and_the_env_sees_the_flag_where_it_is():
+    speed = 0.25
+    (ret, length, last, ending), n, (obs, state) = batch_runs(False, 100, 0, roughness=0.0,
+                                                              flag_speed=speed)
+    params = PARAMS.replace(roughness=0.0, flag_speed=speed)
+    assert mars.MarsLander().observation_space(params).shape == (9,)
+    obs, flag, track = np.asarray(obs), np.asarray(state.flag), np.asarray(state.flag_track)
+    # Steering by the velocity relative to the flag, and touching down 0.45 m ahead of it so that
+    # it crosses the zone while the lander settles: 60 of these 100 (62.5% of 200; 40% steering
+    # by the relative velocity alone, 80% with the flag still).
+    assert ending["landed"].mean() > 0.45, ending["landed"].mean()
+    # Each episode's last state: the flag on its track, moving at its speed, observed where it is.
+    assert (track[:, 0] - 1e-5 <= flag[:, 0]).all() and (flag[:, 0] <= track[:, 1] + 1e-5).all()
+    np.testing.assert_allclose(np.abs(track[:, 2]), speed)
+    half_w = params.width / 2
+    np.testing.assert_allclose(obs[:, -1], track[:, 2] * half_w / params.fps, rtol=1e-6)
+    px, _ = jax.vmap(ph.hull_origin, in_axes=(None, 0, 0))(
+        scene_of(params), state.physics.bodies.c[:, 0], state.physics.bodies.a[:, 0])
+    np.testing.assert_allclose(obs[:, 0], (np.asarray(px) - flag[:, 0]) / half_w, atol=1e-5)
+    # The flag has moved from where the reset put it exactly as move_flag says, once per step
+    # (the reset's own step, then the episode's), and a landing is judged where it is now.
+    k_reset, _ = jax.random.split(jax.random.split(jax.random.key(7), 1)[0])  # batch_runs' keys
+    keys = jax.random.split(k_reset, n)
+    pad_x = jax.vmap(lambda k: mars.mars_terrain(jax.random.split(k)[0], params)[1][0])(keys)
+    x0, track0 = jax.vmap(mars.flag_track, in_axes=(0, 0, None))(
+        jax.vmap(lambda k: jax.random.fold_in(k, 1))(keys), pad_x, params)
+
+    def moved(x, track, steps):
+        def body(i, xt):
+            x1, t1 = mars.move_flag(*xt, 1.0 / params.fps)
+            return jnp.where(i < steps, x1, xt[0]), jnp.where(i < steps, t1, xt[1])
+        return jax.lax.fori_loop(0, 1001, body, (x, track))[0]
+
+    expected = jax.jit(jax.vmap(moved))(x0, track0, jnp.asarray(length) + 1)
+    np.testing.assert_allclose(flag[:, 0], np.asarray(expected), atol=1e-4)
+    assert np.median(np.abs(flag[:, 0] - np.asarray(x0))) > 0.2
+    landed = ending["landed"]
+    assert (np.abs(np.asarray(px)[landed] - flag[landed, 0]) <= mars.LANDING_ZONE * half_w).all()
+
+
 @pytest.mark.parametrize("lookahead", [3])
 def test_lookahead_sees_the_terrain_ahead(lookahead):
     params = PARAMS.replace(lookahead=lookahead)
@@ -328,6 +405,13 @@ def test_render_shows_one_flag_on_rough_ground():
 
     assert can_render("MarsLander-v0") and can_render("MarsLanderContinuous-v0")
     assert (Renderer("MarsLander-v0", PARAMS)(state) == frame).all()
+    # A moving flag's track is drawn as a yellow rail on the pad, from end to end.
+    moving = PARAMS.replace(flag_speed=0.25)
+    f = float(state.flag[0])
+    rail = state.replace(flag_track=jnp.array([f - 1.3, f + 1.3, 0.25], jnp.float32))
+    frame = np.asarray(jax.jit(lambda s: render.render(s, moving))(rail))
+    _, xs = np.nonzero((frame == np.array([204, 204, 0], np.uint8)).all(-1))
+    np.testing.assert_allclose([xs.min(), xs.max()], [(f - 1.3) * ppm, (f + 1.3) * ppm], atol=1.5)
 
 
 def test_the_dqn_preset_observes_the_sleep_timer_unless_a_flag_says_otherwise(tmp_path):

@@ -193,12 +193,15 @@ class LunarLander(Env):
         pad = (jnp.float32(params.width / 2), jnp.float32(params.helipad_y))
         return self.start(smooth_terrain(heights, params), pad, force, wind_idx, dispersion, params)
 
-    def start(self, terrain_y, flag, force, wind_idx, dispersion, params):
-        """A fresh world on a given terrain polyline, with the target (flag) at `flag`."""
+    State = LunarLanderState  # a subclass's state may carry more (the Mars flag's track)
+
+    def start(self, terrain_y, flag, force, wind_idx, dispersion, params, **extra):
+        """A fresh world on a given terrain polyline, with the target (flag) at `flag`; `extra`
+        fills the fields a subclass's `State` adds."""
         scene = scene_of(params)
         bodies = ph.initial_bodies(scene, params.width / 2, params.height,
                                    params.leg_away / params.scale)
-        state = LunarLanderState(
+        state = self.State(
             time=jnp.int32(0),
             physics=ph.initial_physics(scene, bodies, params.chunks - 1),
             terrain_y=terrain_y,
@@ -208,6 +211,7 @@ class LunarLander(Env):
             wind_idx=jnp.asarray(wind_idx[0], jnp.int32),
             torque_idx=jnp.asarray(wind_idx[1], jnp.int32),
             flag=jnp.stack([jnp.asarray(flag[0], jnp.float32), jnp.asarray(flag[1], jnp.float32)]),
+            **extra,
         )
         noop = jnp.zeros((2,), jnp.float32) if self.continuous else jnp.int32(0)
         # The lander spawns high above the terrain (below half the viewport): the reset's step
@@ -256,10 +260,15 @@ class LunarLander(Env):
             wind_idx=state.wind_idx + blow.astype(jnp.int32),
             torque_idx=state.torque_idx + blow.astype(jnp.int32),
         )
+        state = self.move_target(state, params)
         obs = self.get_obs(state, params)
         reward, terminated, shaping, info = self.outcome(obs, state, m_power, s_power, params)
         state = state.replace(prev_shaping=shaping)
         return obs, state, reward.astype(jnp.float32), terminated, info
+
+    def move_target(self, state, params):
+        """The target after the world step (LunarLander's pad stays put)."""
+        return state
 
     def outcome(self, obs, state, m_power, s_power, params):
         """gymnasium's reward and termination: (reward, terminated, shaping, info)."""

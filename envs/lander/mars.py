@@ -11,7 +11,9 @@ What changes (../shared/specs/mars_lander.md), all of it params, one solver for 
   which this lander rests on the pad, so it reads ~0 there as LunarLander's does); `lookahead` > 0
   appends the terrain height at that many points ahead of the lander (relative to its height);
   `observe_rest` appends the fraction of Box2D's 0.5 s sleep time the lander has been at rest;
-  `observe_zone` appends 1 inside the 0.5 m landing zone, 0 outside.
+  `observe_zone` appends 1 inside the 0.5 m landing zone, 0 outside;
+- **a moving flag** (`flag_speed` > 0, the spec's "future work"): the flag travels back and forth
+  along its flat pad, the platform it stands on, and its velocity is appended to the observation.
 
 Reward, the spec's list read as a potential-based shaping plus per-step and terminal terms (the
 observation's normalised units; d = the distance to the flag, sqrt(s0^2 + s1^2)):
@@ -43,6 +45,7 @@ from envs.lander import physics as ph
 from envs.lander.lunar_lander import (
     LunarLander,
     LunarLanderParams,
+    LunarLanderState,
     scene_of,
     terrain_x,
 )
@@ -102,6 +105,40 @@ class MarsLanderParams(LunarLanderParams):
     # a larger gap asks for a more careful approach. Leaves: one compiled step for any value.
     landing_bonus: float = LANDING_BONUS
     crash_penalty: float = CRASH_PENALTY
+    # > 0: the flag moves at this speed (m/s) along its pad from a random point, in a random
+    # direction, turning back where the flat ground left on its far side would be narrower than
+    # 1.25 leg spans (so 2.5 leg spans of flat pad are always centred on it; on the default
+    # 5 m pad it travels 2.67 m). Its velocity is appended to the observation, last, in the
+    # units of the lander's (obs[2]). Landed is judged at the flag's position then. The pad is
+    # static ground: the flag moves over it, the lander lands on the ground, not on a moving body.
+    # 0 (the spec): the flag stands still, and the resets and steps are those without the param.
+    flag_speed: float = static(default=0.0)
+
+
+@struct.dataclass
+class MarsLanderState(LunarLanderState):
+    flag_track: jax.Array  # (3,) the flag's path along x: lowest, highest (m), velocity (m/s)
+
+
+def flag_track(key, flag_x, params):
+    """(start x, track (lo, hi, velocity)) of the flag on its pad, centred at flag_x."""
+    seg = params.width / (params.chunks - 1)
+    leg_span = 2 * params.leg_away / params.scale
+    half = max(params.pad_chunks * seg / 2 - 1.25 * leg_span, 0.0)
+    k_x, k_dir = jax.random.split(key)
+    x = flag_x + jax.random.uniform(k_x, (), minval=-half, maxval=half)
+    direction = jnp.where(jax.random.bernoulli(k_dir), 1.0, -1.0)
+    speed = params.flag_speed if half > 0 else 0.0
+    return x, jnp.stack([flag_x - half, flag_x + half, direction * speed]).astype(jnp.float32)
+
+
+def move_flag(x, track, dt):
+    """(x, track) one step of dt later: constant speed, reflected at the track's ends."""
+    lo, hi, v = track[0], track[1], track[2]
+    x1 = x + v * dt
+    turn = (x1 > hi) | (x1 < lo)
+    x1 = jnp.clip(jnp.where(x1 > hi, 2 * hi - x1, jnp.where(x1 < lo, 2 * lo - x1, x1)), lo, hi)
+    return x1, track.at[2].set(jnp.where(turn, -v, v))
 
 
 def mars_terrain(key, params):
@@ -134,20 +171,33 @@ class MarsLander(LunarLander):
 
     id = "MarsLander-v0"
     continuous = False
+    State = MarsLanderState
 
     @property
     def default_params(self) -> MarsLanderParams:
         return MarsLanderParams()
 
     def observation_space(self, params):
-        n = 8 + params.lookahead + int(params.observe_rest) + int(params.observe_zone)
+        n = (8 + params.lookahead + int(params.observe_rest) + int(params.observe_zone)
+             + int(params.flag_speed > 0))
         return Box(-jnp.inf, jnp.inf, (n,))
 
     def reset_env(self, key, params):
         k_terrain, k_rest = jax.random.split(key)
-        terrain_y, flag = mars_terrain(k_terrain, params)
+        terrain_y, (flag_x, flag_y) = mars_terrain(k_terrain, params)
         _, force, wind, dispersion = self.draw_reset(k_rest, params)
-        return self.start(terrain_y, flag, force, wind, dispersion, params)
+        if params.flag_speed > 0:  # a key of its own: the other draws stay those of a still flag
+            flag_x, track = flag_track(jax.random.fold_in(key, 1), flag_x, params)
+        else:
+            track = jnp.stack([flag_x, flag_x, 0.0]).astype(jnp.float32)
+        return self.start(terrain_y, (flag_x, flag_y), force, wind, dispersion, params,
+                          flag_track=track)
+
+    def move_target(self, state, params):
+        if not params.flag_speed > 0:
+            return state
+        x, track = move_flag(state.flag[0], state.flag_track, 1.0 / params.fps)
+        return state.replace(flag=state.flag.at[0].set(x), flag_track=track)
 
     def get_obs(self, state, params):
         scene = scene_of(params)
@@ -174,6 +224,8 @@ class MarsLander(LunarLander):
             obs.append(jnp.minimum(jnp.min(state.physics.sleep_time) / ph.TIME_TO_SLEEP, 1.0))
         if params.observe_zone:
             obs.append((jnp.abs(obs[0]) <= LANDING_ZONE).astype(jnp.float32))
+        if params.flag_speed > 0:
+            obs.append(state.flag_track[2] * half_w / params.fps)
         return jnp.stack(obs).astype(jnp.float32)
 
     def outcome(self, obs, state, m_power, s_power, params):
@@ -215,8 +267,15 @@ class MarsLanderContinuous(MarsLander):
 
 
 
-def heuristic(obs, continuous: bool):
+LEAD = 0.45
+
+
+def heuristic(obs, continuous: bool, params=None):
     """gymnasium's heuristic retargeted to the flag (the observation is already relative to it),
     with gains for the 0.5 m landing zone: stronger x correction and a hover target that keeps
-    altitude until the lander is over the pad."""
+    altitude until the lander is over the pad. Given params with a moving flag, it steers by the
+    velocity relative to the flag (the observation's last number)."""
+    if params is not None and params.flag_speed > 0:
+        lead = LEAD * jnp.sign(obs[-1]) / (params.width / 2)
+        obs = obs.at[0].add(-lead).at[2].add(-obs[-1])
     return lunar_heuristic(obs, continuous, x_gain=1.0, vx_gain=2.0, hover_gain=2.0)

@@ -62,6 +62,10 @@ def render(state, params, action=None, width: int | None = None):
 
     # Flags: a white pole 50 px tall and a yellow pennant.
     fx0, fy0 = state.flag[0], state.flag[1]
+    if getattr(params, "flag_speed", 0.0) > 0:  # a moving flag's track: a yellow rail on the pad
+        lo, hi = state.flag_track[0], state.flag_track[1]
+        rail = (px >= lo) & (px <= hi) & (py >= fy0) & (py <= fy0 + 3 * edge)
+        img = paint(img, rail, FLAG)
     half_pad = params.width / (params.chunks - 1)  # gymnasium's pad spans chunk_x[4..6]
     poles = [(fx0 - half_pad, fy0), (fx0 + half_pad, fy0)] if params.two_flags else [(fx0, fy0)]
     for fx, fy in poles:
