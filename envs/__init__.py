@@ -41,7 +41,7 @@ def make(env_id: str, **param_overrides) -> tuple[Env, EnvParams]:
 
     Raises a one-line ValueError naming the valid choices for an unknown id or param name, or
     naming the expected kind for a value of the wrong kind (text for a number, a number for a
-    flag).
+    flag), or a value out of its range (`Env.check_params`).
     """
     if env_id not in _REGISTRY:
         raise ValueError(f"unknown env {env_id!r}; choose one of: {', '.join(list_envs())}")
@@ -55,7 +55,9 @@ def make(env_id: str, **param_overrides) -> tuple[Env, EnvParams]:
         )
     for name, value in param_overrides.items():
         _check_kind(env_id, name, getattr(params, name), value)
-    return env, params.replace(**param_overrides)
+    params = params.replace(**param_overrides)
+    env.check_params(params)
+    return env, params
 
 
 def _check_kind(env_id: str, name: str, default, value) -> None:

@@ -173,6 +173,9 @@ class Env:
         reset is dear. The results are the same either way."""
         return None
 
+    def check_params(self, params: EnvParams) -> None:
+        """Raise a one-line ValueError for params out of their range (`envs.make` calls it)."""
+
     def observation_space(self, params: EnvParams) -> Space:
         raise NotImplementedError
 

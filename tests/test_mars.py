@@ -270,6 +270,8 @@ def test_a_moving_flag_keeps_two_and_a_half_leg_spans_of_flat_pad_centred_on_it(
     # A pad narrower than 2.5 leg spans leaves the flag standing at its centre.
     x2, track2 = mars.flag_track(KEYS[0], jnp.float32(10.0), params.replace(pad_chunks=2))
     assert float(x2) == 10.0 and np.asarray(track2).tolist() == [10.0, 10.0, 0.0]
+    with pytest.raises(ValueError, match="'flag_speed' of MarsLanderContinuous-v0 must be >= 0"):
+        envs.make("MarsLanderContinuous-v0", flag_speed=-0.25)
 
 
 def test_a_heuristic_leading_a_moving_flag_lands_and_the_env_sees_the_flag_where_it_is():

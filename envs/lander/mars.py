@@ -182,10 +182,16 @@ class MarsLander(LunarLander):
              + int(params.flag_speed > 0))
         return Box(-jnp.inf, jnp.inf, (n,))
 
+    def check_params(self, params):
+        if not params.flag_speed >= 0:
+            raise ValueError(f"param 'flag_speed' of {self.id} must be >= 0 (m/s; 0: a still "
+                             f"flag), got {params.flag_speed}")
+
     def reset_env(self, key, params):
         k_terrain, k_rest = jax.random.split(key)
         terrain_y, (flag_x, flag_y) = mars_terrain(k_terrain, params)
         _, force, wind, dispersion = self.draw_reset(k_rest, params)
+        self.check_params(params)
         if params.flag_speed > 0:  # a key of its own: the other draws stay those of a still flag
             flag_x, track = flag_track(jax.random.fold_in(key, 1), flag_x, params)
         else:
