@@ -68,6 +68,8 @@ def test_reset_observes_the_flag_and_free_fall_follows_gravity():
     env = mars.MarsLander()
     obs, state = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(KEYS[:256], PARAMS)
     obs = np.asarray(obs)
+    # A still flag carries no track (no leaf): checkpoints written before flag_speed restore.
+    assert state.flag_track is None
     scene = scene_of(PARAMS)
     px, _ = jax.vmap(ph.hull_origin, in_axes=(None, 0, 0))(
         scene, state.physics.bodies.c[:, 0], state.physics.bodies.a[:, 0])

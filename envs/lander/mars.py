@@ -117,7 +117,9 @@ class MarsLanderParams(LunarLanderParams):
 
 @struct.dataclass
 class MarsLanderState(LunarLanderState):
-    flag_track: jax.Array  # (3,) the flag's path along x: lowest, highest (m), velocity (m/s)
+    # (3,) a moving flag's path along x: lowest, highest (m), velocity (m/s). None for a still
+    # flag: no leaf, so the state (and a checkpoint of it) is what it was before the param.
+    flag_track: jax.Array | None
 
 
 def flag_track(key, flag_x, params):
@@ -195,7 +197,7 @@ class MarsLander(LunarLander):
         if params.flag_speed > 0:  # a key of its own: the other draws stay those of a still flag
             flag_x, track = flag_track(jax.random.fold_in(key, 1), flag_x, params)
         else:
-            track = jnp.stack([flag_x, flag_x, 0.0]).astype(jnp.float32)
+            track = None
         return self.start(terrain_y, (flag_x, flag_y), force, wind, dispersion, params,
                           flag_track=track)
 
