@@ -275,6 +275,9 @@ class MarsLanderContinuous(MarsLander):
 
 
 
+# How far ahead of a moving flag the heuristic sets down (m): just inside the 0.5 m zone, so the
+# flag crosses the whole zone while the lander settles and its 0.5 s sleep timer runs. On flat
+# ground at 0.25 m/s: 62.5% of 200 landed, 55% at 0.25 m, 40% with none (benchmarks/RESULTS.md).
 LEAD = 0.45
 
 
@@ -282,7 +285,7 @@ def heuristic(obs, continuous: bool, params=None):
     """gymnasium's heuristic retargeted to the flag (the observation is already relative to it),
     with gains for the 0.5 m landing zone: stronger x correction and a hover target that keeps
     altitude until the lander is over the pad. Given params with a moving flag, it steers by the
-    velocity relative to the flag (the observation's last number)."""
+    velocity relative to the flag (the observation's last number) to a point `LEAD` m ahead."""
     if params is not None and params.flag_speed > 0:
         lead = LEAD * jnp.sign(obs[-1]) / (params.width / 2)
         obs = obs.at[0].add(-lead).at[2].add(-obs[-1])
