@@ -269,9 +269,10 @@ def test_a_moving_flag_keeps_two_and_a_half_leg_spans_of_flat_pad_centred_on_it(
     assert np.ptp(x - fx) > 2.5  # the start anywhere on the 2.67 m track
     np.testing.assert_allclose(np.abs(track[:, 2]), 0.25)
     assert 0.4 < (track[:, 2] > 0).mean() < 0.6
-    # A pad narrower than 2.5 leg spans leaves the flag standing at its centre.
-    x2, track2 = mars.flag_track(KEYS[0], jnp.float32(10.0), params.replace(pad_chunks=2))
-    assert float(x2) == 10.0 and np.asarray(track2).tolist() == [10.0, 10.0, 0.0]
+    # A pad no wider than 2.5 leg spans leaves a moving flag no room: refused in one line.
+    with pytest.raises(ValueError, match="pad_chunks=2 leaves it no room"):
+        envs.make("MarsLander-v0", flag_speed=0.25, pad_chunks=2)
+    envs.make("MarsLander-v0", pad_chunks=2)  # a still flag on it is fine
     with pytest.raises(ValueError, match="'flag_speed' of MarsLanderContinuous-v0 must be >= 0"):
         envs.make("MarsLanderContinuous-v0", flag_speed=-0.25)
 

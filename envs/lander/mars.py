@@ -122,16 +122,22 @@ class MarsLanderState(LunarLanderState):
     flag_track: jax.Array | None
 
 
-def flag_track(key, flag_x, params):
-    """(start x, track (lo, hi, velocity)) of the flag on its pad, centred at flag_x."""
+def flag_half_travel(params) -> float:
+    """How far (m) a moving flag may go either side of its pad's centre: to where 1.25 leg spans
+    of flat pad are left beyond it (<= 0: the pad is too narrow for the flag to move)."""
     seg = params.width / (params.chunks - 1)
     leg_span = 2 * params.leg_away / params.scale
-    half = max(params.pad_chunks * seg / 2 - 1.25 * leg_span, 0.0)
+    return params.pad_chunks * seg / 2 - 1.25 * leg_span
+
+
+def flag_track(key, flag_x, params):
+    """(start x, track (lo, hi, velocity)) of the flag on its pad, centred at flag_x."""
+    half = flag_half_travel(params)
     k_x, k_dir = jax.random.split(key)
     x = flag_x + jax.random.uniform(k_x, (), minval=-half, maxval=half)
     direction = jnp.where(jax.random.bernoulli(k_dir), 1.0, -1.0)
-    speed = params.flag_speed if half > 0 else 0.0
-    return x, jnp.stack([flag_x - half, flag_x + half, direction * speed]).astype(jnp.float32)
+    track = [flag_x - half, flag_x + half, direction * params.flag_speed]
+    return x, jnp.stack(track).astype(jnp.float32)
 
 
 def move_flag(x, track, dt):
@@ -188,6 +194,9 @@ class MarsLander(LunarLander):
         if not params.flag_speed >= 0:
             raise ValueError(f"param 'flag_speed' of {self.id} must be >= 0 (m/s; 0: a still "
                              f"flag), got {params.flag_speed}")
+        if params.flag_speed > 0 and flag_half_travel(params) <= 0:
+            raise ValueError(f"a moving flag needs a pad wider than 2.5 leg spans to move on; "
+                             f"pad_chunks={params.pad_chunks} leaves it no room (the default: 5)")
 
     def reset_env(self, key, params):
         k_terrain, k_rest = jax.random.split(key)
