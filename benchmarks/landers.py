@@ -16,7 +16,9 @@ the policy as trained ("sampled": a policy that mixes noop and the main engine t
 has no greedy action for it); wall-clock with and without compile. Each
 run's folder (config.json, metrics.csv, learning_curve.png, with --gif a landing.gif of the best
 seed) is written under --out; `python -m jaxrl.evaluate FOLDER` evaluates it again. A `--sweep`
-in --extra vmaps the grid into the same batch and gives one row per member.
+in --extra vmaps the grid into the same batch and gives one row per member; `--keep-best` in
+--extra adds a line per row: each seed's best training chunk's policy (`jaxrl.best`: training
+success rate, then return) on the same test episodes.
 
     python benchmarks/landers.py --seeds 8 --out $OUT/landers --json $OUT/landers.json
     python benchmarks/landers.py --quick        # a CPU smoke run
@@ -125,8 +127,25 @@ def member_rows(summary, algo, env_id, seeds, eval_episodes, sampled=None):
             else [round(x * eval_episodes) for x in sampled[1][part]],
             "train_s_with_compile": summary["train_seconds"],
             "train_s_without_compile": summary["train_seconds"] - summary["compile_seconds"],
+            # --keep-best: each seed's best training chunk's policy, on the same test episodes.
+            "best_policy": best_policy_row(summary.get("best_policy"), part, eval_episodes),
         })
     return rows
+
+
+def best_policy_row(best, part, eval_episodes):
+    """The `--keep-best` evaluation of one sweep member's seeds (None without it)."""
+    if not best:
+        return None
+    ok = best["eval_success_rate_per_seed"]
+    returns = best["eval_return_per_seed"][part]
+    return {"chunk_per_seed": best["chunks"][part],
+            "env_steps_per_seed": best["env_steps_per_seed"][part],
+            "successes_per_seed": None if ok is None
+            else [round(x * eval_episodes) for x in ok[part]],
+            "successes_median": None if ok is None
+            else float(np.median(ok[part]) * eval_episodes),
+            "eval_return_per_seed": returns, "eval_return_median": float(np.median(returns))}
 
 
 def run_one(algo, env_id, seeds, out, total_steps=None, extra=(), eval_episodes=EVAL_EPISODES,
@@ -231,6 +250,11 @@ def main(argv=None):
                   f"{r['eval_return_median']:>8.1f}{_f(r['sampled_return_median'], '.1f'):>8}"
                   f"{r['train_s_with_compile']:>9.1f}"
                   f"{r['train_s_without_compile']:>11.1f}", flush=True)
+            b = r["best_policy"]
+            if b:
+                print(f"  best policy (env steps per seed {b['env_steps_per_seed']}): successes "
+                      f"{b['successes_per_seed']}, return median {b['eval_return_median']:.1f}",
+                      flush=True)
         write_json(args.json, {"device": device, "rows": rows})
     results = {"device": device, "date": time.strftime("%Y-%m-%d"), "args": vars(args),
                "rows": rows}

@@ -60,6 +60,20 @@ def _from_leaves(template, leaves: dict, path: str):
     return jax.tree_util.tree_unflatten(treedef, [leaves[k] for k in keys])
 
 
+def _write(path: str, data: bytes, crash: bool = False) -> None:
+    """Write `data` to `path` atomically: a temporary file, flushed and fsynced, then renamed."""
+    tmp = path + ".tmp"
+    with open(tmp, "wb") as f:
+        if crash:  # fault injection (tests)
+            f.write(data[: len(data) // 2])
+            f.flush()
+            os._exit(3)  # die mid-write, as a killed process would
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
 def save(directory: str, chunk: int, states, keep: int = 3) -> str:
     """Write `states` as the checkpoint after `chunk` (0-based); keep the newest `keep`. Every
     process calls it (the gather is collective); process 0 writes."""
@@ -68,20 +82,31 @@ def save(directory: str, chunk: int, states, keep: int = 3) -> str:
     if jax.process_index() != 0:
         return path
     os.makedirs(directory, exist_ok=True)
-    tmp = path + ".tmp"
     data = serialization.msgpack_serialize({"format": FORMAT, "leaves": _leaves_by_path(host)})
-    with open(tmp, "wb") as f:
-        if os.environ.get("JAXRL_CRASH_IN_CHECKPOINT") == str(chunk):  # fault injection (tests)
-            f.write(data[: len(data) // 2])
-            f.flush()
-            os._exit(3)  # die mid-write, as a killed process would
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    _write(path, data, crash=os.environ.get("JAXRL_CRASH_IN_CHECKPOINT") == str(chunk))
     for old in list_checkpoints(directory)[:-keep]:
         os.remove(old)
     return path
+
+
+def save_tree(path: str, tree, extra: dict) -> None:
+    """Write a host pytree of arrays (keyed by pytree path) and a dict of plain values to
+    `path`, atomically (one file; a crash leaves the previous one)."""
+    data = serialization.msgpack_serialize({"format": FORMAT, "leaves": _leaves_by_path(tree),
+                                            "extra": extra})
+    _write(path, data)
+
+
+def load_tree(path: str, template) -> tuple[object, dict]:
+    """(tree, extra) saved by `save_tree`, the tree in the structure of `template`."""
+    with open(path, "rb") as f:
+        raw = serialization.msgpack_restore(f.read())
+    tree = _from_leaves(template, raw["leaves"], path)
+    for t, x in zip(jax.tree.leaves(template), jax.tree.leaves(tree)):
+        if np.shape(x) != np.shape(t):
+            raise ValueError(f"{path} does not match this run "
+                             f"(shape {np.shape(x)} where {np.shape(t)} was expected)")
+    return tree, raw["extra"]
 
 
 def list_checkpoints(directory: str) -> list[str]:

@@ -187,6 +187,7 @@ class RunConfig:
     sweep: dict = dataclasses.field(default_factory=dict)  # {float hyper-parameter: [values]}
     devices: str = "1"  # "all" or N: shard runs (or one run's envs) over N devices
     time_limit: float = 0.0  # seconds of wall-clock (compile included); 0 = none
+    keep_best: bool = False  # keep each seed's best policy so far (jaxrl.best)
     out: str | None = None
 
 

@@ -147,7 +147,13 @@ def run_batch_env_episodes(vec_env, act, policy_params, key, max_steps: int,
 
 def evaluate_seeds(algo, env, env_params, states, key, num_episodes: int = 32, greedy=True):
     """Greedy episodes for every seed of a vmapped training state: EpisodeResult [S, episodes]."""
-    params = jax.vmap(algo.policy_params)(states)
+    return evaluate_params(algo, env, env_params, jax.vmap(algo.policy_params)(states), key,
+                           num_episodes, greedy)
+
+
+def evaluate_params(algo, env, env_params, params, key, num_episodes: int = 32, greedy=True):
+    """Greedy episodes for every seed of batched policy params [S, ...] (`algo.policy_params`
+    vmapped over seeds): EpisodeResult [S, episodes]."""
     num_seeds = jax.tree.leaves(params)[0].shape[0]
     keys = jax.random.split(key, num_seeds)
     max_steps = int(env_params.max_steps_in_episode)
@@ -158,9 +164,6 @@ def evaluate_seeds(algo, env, env_params, states, key, num_episodes: int = 32, g
     )(params, keys)
 
 
-# --------------------------------------------------------------------------------------------
-# python -m jaxrl.evaluate RUN_DIR
-# --------------------------------------------------------------------------------------------
 def episode_recorder(env, env_params, act, policy_params, renderer, max_frames: int = 1000):
     """`record(key)`: one greedy episode of one seed, drawn frame by frame, as (frames,
     return, length, terminated, final reward). Reset, step and policy are compiled once, for
@@ -198,8 +201,9 @@ def episode_recorder(env, env_params, act, policy_params, renderer, max_frames: 
 
 
 def save_episode_gif(env_id: str, env, env_params, algo, states, index: int, path: str, key,
-                     max_frames: int = 600, fps: int = 30, episodes: int = 1):
-    """Render greedy episodes of run `index` of the batched agent `states` to a GIF at `path`:
+                     max_frames: int = 600, fps: int = 30, episodes: int = 1, params=None):
+    """Render greedy episodes of run `index` of the batched agent `states` (or of the batched
+    policy params `params`, [S, ...], where given) to a GIF at `path`:
     `episodes` of them one after another (keys split from `key`, none picked), up to
     `max_frames` frames each. Returns (path, return, length, endings): the mean return and
     length over the episodes, and how each one ended (`jaxrl.success.endings_fn`: "landed",
@@ -208,7 +212,9 @@ def save_episode_gif(env_id: str, env, env_params, algo, states, index: int, pat
 
     from envs.render import Renderer, save_gif
 
-    params = jax.tree.map(lambda x: x[index], jax.vmap(algo.policy_params)(states))
+    if params is None:
+        params = jax.vmap(algo.policy_params)(states)
+    params = jax.tree.map(lambda x: x[index], params)
     renderer = Renderer(env_id, env_params)
     keys = [key] if episodes == 1 else list(jax.random.split(key, episodes))
     try:
@@ -240,13 +246,16 @@ def main(argv=None) -> int:
     from envs.render import can_render
     from jaxrl import checkpoint
     from jaxrl.config import ConfigError
-    from jaxrl.train import evaluate_states, parse_args, restore_states, setup
+    from jaxrl.best import FILE as BEST_FILE
+    from jaxrl.best import or_final
+    from jaxrl.train import evaluate_policy, parse_args, restore_states, setup
 
     p = argparse.ArgumentParser(
         prog="python -m jaxrl.evaluate",
         description="Greedy episodes from a run folder's newest checkpoint: return and success "
                     "rate per seed (eval.json), and a GIF of one episode for envs that render. "
-                    "--sampled plays the agent's training-time actions instead.")
+                    "--sampled plays the agent's training-time actions instead; --best, each "
+                    "seed's best policy of a run trained with --keep-best.")
     p.add_argument("run_dir", help="a folder written by `python -m jaxrl.train`")
     p.add_argument("--episodes", type=int, default=32, help="greedy episodes per seed")
     p.add_argument("--seed-index", type=int, default=0, help="which seed the GIF shows")
@@ -260,6 +269,10 @@ def main(argv=None) -> int:
                    help="act as in training instead of greedily: a policy's sampled actions "
                         "(REINFORCE, A2C, A3C, PPO), DQN's final epsilon, DDPG's noise; writes "
                         "eval_sampled.json (the GIF stays greedy)")
+    p.add_argument("--best", action="store_true",
+                   help="evaluate each seed's best policy (best_policy.msgpack, written by a "
+                        "run trained with --keep-best) instead of the newest checkpoint; "
+                        "writes eval_best.json (eval_best_sampled.json with --sampled)")
     args = p.parse_args(argv)
     try:
         config = os.path.join(args.run_dir, "config.json")
@@ -272,6 +285,9 @@ def main(argv=None) -> int:
         saved = checkpoint.list_checkpoints(os.path.join(args.run_dir, "checkpoints"))
         if not saved:
             raise ConfigError(f"{args.run_dir}: no checkpoint in checkpoints/ to evaluate")
+        best_file = os.path.join(args.run_dir, BEST_FILE)
+        if args.best and not os.path.isfile(best_file):
+            raise ConfigError(f"{args.run_dir}: no {BEST_FILE} (train with --keep-best)")
         run, algo_cfg, _ = parse_args(["--config", config])
         s = setup(run, algo_cfg)
         if args.sampled and getattr(s.env, "is_batch_env", False):
@@ -284,30 +300,40 @@ def main(argv=None) -> int:
         print(f"jaxrl.evaluate: error: {e}", file=sys.stderr)
         return 2
     states = s.trainer.init(jax.random.key(run.seed), s.hp, seeds_per_member=run.num_seeds)
-    states = restore_states(saved[-1], states, s.env)
-    result = evaluate_states(dataclasses.replace(run, eval_episodes=args.episodes), s.algo,
-                             s.env, s.env_params, states, jax.random.key(run.seed + 7),
+    if args.best:
+        params, extra = checkpoint.load_tree(
+            best_file, jax.tree.map(np.asarray, jax.vmap(s.algo.policy_params)(states)))
+        if min(extra["chunks"]) < 0:  # no scored chunk: that seed's final policy, as in training
+            final = jax.vmap(s.algo.policy_params)(restore_states(saved[-1], states, s.env))
+            params = or_final(params, extra["chunks"], jax.tree.map(np.asarray, final))
+        source = f"{BEST_FILE} (training chunk per seed {extra['chunks']})"
+    else:
+        params = jax.vmap(s.algo.policy_params)(restore_states(saved[-1], states, s.env))
+        source = os.path.basename(saved[-1])
+    result = evaluate_policy(dataclasses.replace(run, eval_episodes=args.episodes), s.algo,
+                             s.env, s.env_params, params, jax.random.key(run.seed + 7),
                              greedy=not args.sampled)
     returns = np.asarray(result.returns)
     ok = success(run.env, result, s.env_params)
     mode = "sampled" if args.sampled else "greedy"
-    report = {"checkpoint": os.path.basename(saved[-1]), "episodes_per_seed": args.episodes,
+    report = {"checkpoint": BEST_FILE if args.best else os.path.basename(saved[-1]),
+              "episodes_per_seed": args.episodes,
               "actions": mode,
               "return_mean": float(returns.mean()),
               "return_per_seed": [round(float(x), 3) for x in returns.mean(1)],
               "success_rate_per_seed": None if ok is None
               else [round(float(x), 4) for x in np.asarray(ok).mean(1)],
               "endings_per_seed": ending_rates(run.env, result, s.env_params)}
-    print(f"{run.algo} on {run.env}, {os.path.basename(saved[-1])}: {mode} return "
+    print(f"{run.algo} on {run.env}, {source}: {mode} return "
           f"{returns.mean():.2f} (per seed {report['return_per_seed']})"
           + ("" if ok is None else f", success rate {float(np.asarray(ok).mean()):.3f}"))
     if report["endings_per_seed"]:
         print("endings: " + format_endings(report["endings_per_seed"]))
     if not args.no_gif and can_render(run.env):
         path, ret, length, gif_endings = save_episode_gif(
-            run.env, s.env, s.env_params, s.algo, states, args.seed_index,
+            run.env, s.env, s.env_params, s.algo, None, args.seed_index,
             args.gif or os.path.join(args.run_dir, "episode.gif"), jax.random.key(run.seed + 11),
-            args.max_frames, args.fps, args.gif_episodes)
+            args.max_frames, args.fps, args.gif_episodes, params=params)
         report["gif"] = path
         report["gif_endings"] = gif_endings
         what = "" if args.gif_episodes == 1 else f"{args.gif_episodes} episodes, mean "
@@ -315,7 +341,7 @@ def main(argv=None) -> int:
             "; " + ", ".join(e.replace("_", " ") for e in gif_endings)
         print(f"wrote {path}: seed {args.seed_index}, {what}{length:g} steps, return {ret:.2f}"
               + how)
-    name = "eval_sampled.json" if args.sampled else "eval.json"
+    name = ("eval_best" if args.best else "eval") + ("_sampled" if args.sampled else "") + ".json"
     tmp = os.path.join(args.run_dir, name + ".tmp")
     with open(tmp, "w") as f:
         json.dump(report, f, indent=2)

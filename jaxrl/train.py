@@ -112,6 +112,11 @@ def build_parser(algo: str) -> argparse.ArgumentParser:
     run.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR from its "
                      "last checkpoint to its original budget (other flags: --quiet, --devices, "
                      "--time-limit for this session)")
+    run.add_argument("--keep-best", action="store_true",
+                     help="also keep each seed's best policy so far, by the success rate and "
+                     "then the mean return of each chunk's training episodes, in "
+                     "RUN_DIR/best_policy.msgpack, and evaluate it at the end as well "
+                     "(summary.json's best_policy; python -m jaxrl.evaluate RUN_DIR --best)")
     run.add_argument("--quiet", action="store_true", help="no progress bar, only the summary")
     run.add_argument("--coordinator", metavar="HOST:PORT", help="multi-host: the address of "
                      "process 0, for jax.distributed (or JAX_COORDINATOR_ADDRESS)")
@@ -337,22 +342,31 @@ def restore_states(path: str, fresh, env):
 
 
 def evaluate_states(run: RunConfig, algo, env, env_params, states, key, greedy: bool = True):
-    """The end-of-run evaluation, EpisodeResult [seeds, episodes]: greedy episodes of a JAX
-    env (`greedy=False`: the agent acts as in training, e.g. a policy's sampled actions); for a
-    batch-level env, one episode in each of a fresh pool of `eval_episodes` envs, played at the
-    env's `eval_epsilon` (Atari: 0.05, the Nature DQN's protocol; `eval_epsilon` in the summary
-    says which)."""
+    """The end-of-run evaluation of the batched agent `states`: `evaluate_policy` of its policy
+    params."""
+    import jax
+
+    return evaluate_policy(run, algo, env, env_params, jax.vmap(algo.policy_params)(states), key,
+                           greedy)
+
+
+def evaluate_policy(run: RunConfig, algo, env, env_params, params, key, greedy: bool = True):
+    """EpisodeResult [seeds, episodes] of the policy params `params` [seeds, ...]: greedy
+    episodes of a JAX env (`greedy=False`: the agent acts as in training, e.g. a policy's
+    sampled actions); for a batch-level env, one episode in each of a fresh pool of
+    `eval_episodes` envs, played at the env's `eval_epsilon` (Atari: 0.05, the Nature DQN's
+    protocol; `eval_epsilon` in the summary says which)."""
     import jax
 
     from jaxrl import evaluate
 
     if not getattr(env, "is_batch_env", False):
-        return evaluate.evaluate_seeds(algo, env, env_params, states, key, run.eval_episodes,
-                                       greedy)
+        return evaluate.evaluate_params(algo, env, env_params, params, key, run.eval_episodes,
+                                        greedy)
     eval_env, _ = make_env(run, run.eval_episodes)
     try:
-        params = jax.tree.map(lambda x: x[0], algo.policy_params(states))
-        result = evaluate.run_batch_env_episodes(eval_env, algo.act, params, key,
+        result = evaluate.run_batch_env_episodes(eval_env, algo.act,
+                                                 jax.tree.map(lambda x: x[0], params), key,
                                                  int(env_params.max_steps_in_episode),
                                                  eval_env.eval_epsilon)
     finally:
@@ -366,7 +380,8 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
 
     With `resume`, continue from the newest checkpoint in `out_dir/checkpoints` (if any).
 
-    Returns a summary dict (also written as summary.json) with the final states under "states".
+    Returns a summary dict (also written as summary.json) with the final states under "states"
+    and, with `run.keep_best`, the best policies' params under "best_policy_params".
     """
     import jax
     import numpy as np
@@ -443,6 +458,14 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
                 checkpoint.save(ckpt_dir, info.index, states, keep=run.keep_checkpoints)
 
         callbacks.append(save_checkpoint)
+    best = None
+    if run.keep_best:
+        from jaxrl.best import FILE, BestPolicy
+
+        best = BestPolicy(algo, has_rule, jax.vmap(algo.policy_params)(states),
+                          os.path.join(out_dir, FILE) if out_dir else None,
+                          trainer.steps_per_chunk)
+        callbacks.append(best)
     progress = Progress(steps_per_seed, num_runs, quiet, desc=f"{run.algo} {run.env}")
     callbacks.append(progress)
     tb = TensorBoardLogger(os.path.join(out_dir, "tensorboard")) \
@@ -470,8 +493,8 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
         checkpoint.save(ckpt_dir, last_chunk, states, keep=run.keep_checkpoints)
     steps_per_seed = (start_chunk + chunks_run) * trainer.steps_per_chunk
 
-    result = evaluate_states(run, algo, env, env_params, states,
-                             jax.random.key(run.seed + 1_000_003))
+    eval_key = jax.random.key(run.seed + 1_000_003)
+    result = evaluate_states(run, algo, env, env_params, states, eval_key)
     result = jax.tree.map(sharding.to_host, result)  # gathered over processes
     returns = np.asarray(result.returns)  # [seeds, episodes]
     success = evaluate.success(run.env, result, env_params)
@@ -503,6 +526,8 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
         "eval_endings_per_seed": evaluate.ending_rates(run.env, result, env_params),
         **training_success.summary(),
     }
+    summary["best_policy"], best_params = best_policy_summary(
+        run, algo, env, env_params, states, best, eval_key) if best else (None, None)
     if run.sweep:
         per_run = returns.mean(axis=1).reshape(len(members), run.num_seeds)
         summary["sweep"] = [
@@ -528,7 +553,34 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
                              title=f"{run.algo} on {run.env}")
     summary["states"] = states
     summary["history"] = history
+    summary["best_policy_params"] = best_params
     return summary
+
+
+def best_policy_summary(run: RunConfig, algo, env, env_params, states, best, key):
+    """(summary, params [S, ...]) of each seed's best policy (`jaxrl.best`), evaluated on `key`
+    (the final evaluation's: the same episodes' randomness): a seed without a scored chunk plays
+    its final policy."""
+    import jax
+    import numpy as np
+
+    from jaxrl import evaluate, sharding
+    from jaxrl.best import or_final
+
+    final = jax.tree.map(sharding.to_host, jax.vmap(algo.policy_params)(states))
+    params = or_final(best.params, best.chunks, final)
+    result = evaluate_policy(run, algo, env, env_params, params, key)
+    result = jax.tree.map(sharding.to_host, result)
+    returns = np.asarray(result.returns)
+    success = evaluate.success(run.env, result, env_params)
+    return {
+        **best.extra(),
+        "eval_return_mean": float(returns.mean()),
+        "eval_return_per_seed": [round(float(x), 3) for x in returns.mean(axis=1)],
+        "eval_success_rate_per_seed": None if success is None
+        else [round(float(x), 4) for x in np.asarray(success).mean(axis=1)],
+        "eval_endings_per_seed": evaluate.ending_rates(run.env, result, env_params),
+    }, params
 
 
 def report(summary: dict, out_dir: str | None) -> None:
@@ -562,6 +614,13 @@ def report(summary: dict, out_dir: str | None) -> None:
         ratio = np.mean(summary["train_success_ratio_first_100_per_seed"])
         print(f"training: first successful episode {first}, success ratio over the first 100 "
               f"episodes {ratio:.1%}")
+    b = summary.get("best_policy")
+    if b:
+        rates = b["eval_success_rate_per_seed"]
+        print(f"best policy (training chunk per seed {b['chunks']}): {greedy} mean return "
+              f"{b['eval_return_mean']:.1f}"
+              + ("" if rates is None else f", success rate {np.mean(rates):.0%}")
+              + "; in best_policy.msgpack" * bool(out_dir))
     for m in summary.get("sweep", []):
         print("  " + "  ".join(f"{k}={v:g}" for k, v in m.items() if not k.startswith("eval_"))
               + f": mean return {m['eval_return_mean']:.1f} "

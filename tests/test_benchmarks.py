@@ -3,6 +3,8 @@
 import os
 import sys
 
+from pytest import approx
+
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(__file__)), "benchmarks"))
 
 
@@ -143,6 +145,17 @@ def test_landers_splits_a_sweep_into_one_row_per_member():
     assert a["crashed_median"] == 0.0 and b["crashed_median"] == 1.5
     assert (a["seeds_solved"], b["seeds_solved"]) == (0, 1) and b["steps_to_solve_median"] == 5000
     assert a["train_s_without_compile"] == 10.0 and a["stopped_by_time_limit"]
+    assert a["best_policy"] is None  # no --keep-best
+    # --keep-best: each member's seeds' best chunks and their evaluation, split the same way.
+    summary["best_policy"] = {"chunks": [3, 1, 0, 2], "env_steps_per_seed": [4, 2, 1, 3],
+                              "eval_success_rate_per_seed": [0.2, 0.4, 0.6, 0.9],
+                              "eval_return_per_seed": [50.0, 70.0, 150.0, 250.0]}
+    a, b = landers.member_rows(summary, "a2c", "LunarLander-v3", 2, 10, sampled)
+    assert a["best_policy"] == {"chunk_per_seed": [3, 1], "env_steps_per_seed": [4, 2],
+                                "successes_per_seed": [2, 4], "successes_median": approx(3.0),
+                                "eval_return_per_seed": [50.0, 70.0], "eval_return_median": 60.0}
+    assert b["best_policy"]["successes_per_seed"] == [6, 9]
+    assert b["best_policy"]["eval_return_median"] == 200.0
 
 
 def test_landers_evaluates_a_policy_agent_with_sampled_actions_too():

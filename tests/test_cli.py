@@ -217,8 +217,9 @@ def test_a_full_disk_is_a_clear_error_before_training(tmp_path):
 def test_evaluate_a_run_folder_prints_success_and_writes_a_gif(tmp_path):
     out = tmp_path / "run"
     p = cli("--quiet", "--algo", "a2c", "--total-steps", "20000", "--num-seeds", "2",
-            "--eval-episodes", "2", "--out", str(out))
+            "--eval-episodes", "2", "--keep-best", "--out", str(out))
     assert p.returncode == 0, p.stderr
+    assert "best policy (training chunk per seed [" in p.stdout
     env = dict(os.environ, PYTHONPATH=ROOT)
     ev = subprocess.run([sys.executable, "-m", "jaxrl.evaluate", str(out), "--episodes", "4",
                          "--max-frames", "8", "--gif-episodes", "2"], capture_output=True,
@@ -253,6 +254,17 @@ def test_evaluate_a_run_folder_prints_success_and_writes_a_gif(tmp_path):
     assert sampled_report["actions"] == "sampled" and report["actions"] == "greedy"
     assert json.loads((out / "eval.json").read_text()) == report
     assert sampled_report["return_per_seed"] != report["return_per_seed"]
+    # --best plays each seed's best policy (--keep-best), into eval_best.json.
+    best = subprocess.run([sys.executable, "-m", "jaxrl.evaluate", str(out), "--episodes", "4",
+                           "--best", "--no-gif"], capture_output=True, text=True, cwd=ROOT,
+                          env=env, timeout=600)
+    assert best.returncode == 0, best.stderr
+    chunks = json.loads((out / "summary.json").read_text())["best_policy"]["chunks"]
+    assert f"best_policy.msgpack (training chunk per seed {chunks})" in best.stdout
+    best_report = json.loads((out / "eval_best.json").read_text())
+    assert best_report["checkpoint"] == "best_policy.msgpack"
+    assert len(best_report["return_per_seed"]) == 2
+    assert json.loads((out / "eval.json").read_text()) == report
     bad = subprocess.run([sys.executable, "-m", "jaxrl.evaluate", str(tmp_path / "none")],
                          capture_output=True, text=True, cwd=ROOT, env=env, timeout=600)
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1

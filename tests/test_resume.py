@@ -14,7 +14,8 @@ from jaxrl.loop import make_train
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ARGS = ["--quiet", "--algo", "a2c", "--total-steps", "256000", "--chunk-updates", "25",
-        "--checkpoint-every", "1", "--keep-checkpoints", "100", "--eval-episodes", "4"]
+        "--checkpoint-every", "1", "--keep-checkpoints", "100", "--eval-episodes", "4",
+        "--keep-best"]
 
 
 def _cmd(*extra):
@@ -32,9 +33,45 @@ def _final_checkpoint_bytes(run_dir):
         return f.read()
 
 
+def _best_bytes(run_dir):
+    with open(os.path.join(run_dir, "best_policy.msgpack"), "rb") as f:
+        return f.read()
+
+
+def _check_the_best_policy_is_its_best_chunks(run_dir):
+    """--keep-best kept the policy params of the chunk with the best training success rate,
+    then return (read back from metrics.csv), which are that chunk's checkpoint's."""
+    import numpy as np
+
+    from jaxrl.agents import a2c
+    from jaxrl.best import FILE
+
+    rows = np.genfromtxt(os.path.join(run_dir, "metrics.csv"), delimiter=",", names=True)
+    rate = np.where(rows["episodes"] > 0, rows["successes"] / np.maximum(rows["episodes"], 1),
+                    -np.inf)
+    ret = np.where(rows["episodes"] > 0, rows["episode_return"], -np.inf)
+    want = int(np.lexsort((-rows["chunk"], ret, rate))[-1])  # the first of any tie
+    algo = a2c.make(*envs.make("CartPole-v1"), a2c.A2CConfig())
+    template = make_train(algo, 1, 25).init(jax.random.key(0))
+    saved = checkpoint.restore(os.path.join(run_dir, "checkpoints", f"ckpt_{want:07d}.msgpack"),
+                               template)
+    kept, extra = checkpoint.load_tree(os.path.join(run_dir, FILE),
+                                       jax.tree.map(np.asarray, template.params))
+    assert extra["chunks"] == [want] and extra["train_success_rate_per_seed"] == [
+        round(float(rate[want]), 4)]
+    for a, b in zip(jax.tree.leaves(kept), jax.tree.leaves(saved.params), strict=True):
+        np.testing.assert_array_equal(a, b)
+    import json
+
+    summary = json.load(open(os.path.join(run_dir, "summary.json")))
+    assert summary["best_policy"]["chunks"] == [want]
+    assert len(summary["best_policy"]["eval_return_per_seed"]) == 1
+
+
 def test_sigkill_then_resume_equals_an_uninterrupted_run(tmp_path):
     full, cut = str(tmp_path / "full"), str(tmp_path / "cut")
     subprocess.run(_cmd(*ARGS, "--out", full), check=True, env=_env(), timeout=300)
+    _check_the_best_policy_is_its_best_chunks(full)
 
     proc = subprocess.Popen(_cmd(*ARGS, "--out", cut), env=_env())
     ckpts = os.path.join(cut, "checkpoints")
@@ -48,6 +85,7 @@ def test_sigkill_then_resume_equals_an_uninterrupted_run(tmp_path):
 
     subprocess.run(_cmd("--resume", cut, "--quiet"), check=True, env=_env(), timeout=300)
     assert _final_checkpoint_bytes(cut) == _final_checkpoint_bytes(full)
+    assert _best_bytes(cut) == _best_bytes(full)  # --keep-best's file survives the kill too
     # The metrics of the replayed chunks are not duplicated.
     with open(os.path.join(cut, "metrics.csv")) as f:
         chunks = [line.split(",")[0] for line in f.read().splitlines()[1:]]

@@ -1,0 +1,112 @@
+"""The best policy so far, per seed (`python -m jaxrl.train --keep-best`).
+
+Some agents peak and then fall back: A2C and A3C on LunarLander, DDPG on the continuous Mars
+lander (benchmarks/RESULTS.md). With `--keep-best`, each seed's training episodes of each chunk
+are scored, and a seed whose chunk beats its best so far has its policy params
+(`algo.policy_params`: what `act` needs) copied to the host and written, with the scores, to
+RUN_DIR/best_policy.msgpack (atomically: a crash leaves the previous file). The end of the run
+evaluates the best policies as well as the final ones (summary.json's "best_policy");
+`python -m jaxrl.evaluate RUN_DIR --best` evaluates them again.
+
+A chunk's score is (success rate, mean return) of the episodes that ended in it, compared in
+that order: the success rate by the env's rule (`jaxrl.success`: a landing on Mars, return
+>= 200 on LunarLander), 0 for an env without one, so a hovering Mars lander, paid well by the
+spec's reward, never beats one that lands. The training episodes are the policy's own
+(sampled actions, DQN's epsilon, DDPG's noise), not greedy test episodes: the choice sees
+nothing the final evaluation measures. A chunk without a finished episode scores nothing.
+"""
+
+from __future__ import annotations
+
+import os
+
+import jax
+import numpy as np
+
+FILE = "best_policy.msgpack"
+
+
+def chunk_scores(metrics: dict, has_rule: bool) -> np.ndarray:
+    """[S, 2] (success rate, mean return) of each seed's episodes in one chunk's metrics;
+    -inf for a seed with none."""
+    episodes = np.asarray(metrics["episodes"], np.float64).reshape(-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ret = np.asarray(metrics["return_sum"], np.float64).reshape(-1) / episodes
+        rate = (np.asarray(metrics["successes"], np.float64).reshape(-1) / episodes
+                if has_rule and "successes" in metrics else np.zeros_like(ret))
+    score = np.stack([rate, ret], axis=1)
+    score[episodes <= 0] = -np.inf
+    return score
+
+
+def beats(score: np.ndarray, best: np.ndarray) -> np.ndarray:
+    """[S] bool: `score` is better than `best`, success rate first, then return."""
+    return (score[:, 0] > best[:, 0]) | ((score[:, 0] == best[:, 0]) & (score[:, 1] > best[:, 1]))
+
+
+def per_seed_where(mask: np.ndarray, a, b):
+    """Per seed: the leaves of `a` where `mask` [S] is True, those of `b` elsewhere."""
+    return jax.tree.map(
+        lambda x, y: np.where(np.reshape(mask, (-1,) + (1,) * (np.ndim(x) - 1)), x, y), a, b)
+
+
+def or_final(params, chunks, final):
+    """The best params [S, ...], where a seed without a scored chunk (`chunks` -1) plays its
+    final params `final`."""
+    return final if params is None else per_seed_where(np.asarray(chunks) >= 0, params, final)
+
+
+class BestPolicy:
+    """A loop callback that keeps each seed's best policy params on the host (and in `path`).
+
+    `template`: the policy params of a fresh init, [S, ...] (the structure a saved file is
+    restored into on `--resume`)."""
+
+    def __init__(self, algo, has_rule: bool, template, path: str | None = None,
+                 steps_per_chunk: int = 0):
+        from jaxrl import checkpoint
+
+        self.algo, self.has_rule, self.path = algo, has_rule, path
+        self.steps_per_chunk = steps_per_chunk
+        num = jax.tree.leaves(template)[0].shape[0]
+        self.params = None
+        self.scores = np.full((num, 2), -np.inf)
+        self.chunks = np.full(num, -1, np.int64)
+        if path and os.path.exists(path):  # a resumed run carries on from its saved best
+            from jaxrl.sharding import to_host
+
+            params, extra = checkpoint.load_tree(path, jax.tree.map(to_host, template))
+            self.params = params
+            self.scores = np.asarray(extra["scores"], np.float64).reshape(num, 2)
+            self.chunks = np.asarray(extra["chunks"], np.int64).reshape(num)
+
+    def __call__(self, info, states):
+        from jaxrl import checkpoint
+        from jaxrl.sharding import to_host
+
+        score = chunk_scores(info.metrics, self.has_rule)
+        better = beats(score, self.scores)
+        if not better.any():
+            return
+        # Every process gathers (a collective under jax.distributed); process 0 writes.
+        now = jax.tree.map(to_host, jax.vmap(self.algo.policy_params)(states))
+        self.params = jax.tree.map(np.array, now) if self.params is None \
+            else per_seed_where(better, now, self.params)
+        self.scores = np.where(better[:, None], score, self.scores)
+        self.chunks = np.where(better, info.index, self.chunks)
+        if self.path and jax.process_index() == 0:
+            checkpoint.save_tree(self.path, self.params, self.extra())
+
+    def extra(self) -> dict:
+        """The plain values saved beside the params (and reported in summary.json)."""
+        found = self.chunks >= 0
+        return {
+            "scores": self.scores.tolist(),
+            "chunks": self.chunks.tolist(),
+            "env_steps_per_seed": [int((c + 1) * self.steps_per_chunk) if f else None
+                                   for c, f in zip(self.chunks, found)],
+            "train_success_rate_per_seed": [round(float(s), 4) if f else None
+                                            for s, f in zip(self.scores[:, 0], found)],
+            "train_return_per_seed": [round(float(s), 3) if f else None
+                                      for s, f in zip(self.scores[:, 1], found)],
+        }
