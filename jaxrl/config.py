@@ -123,8 +123,14 @@ PRESETS[("dqn", "MarsLander-v0")].update(layer_norm=True, env_params={"observe_r
 # REINFORCE on Mars: episodic batches (32 envs x 2,000 steps, the episodes that start by step
 # 1,000). CPU, 10M steps, 2 seeds, 50 greedy episodes: landed 21 and 0 (the other seed hovers on
 # the flag to the limit), against 8 and 0 for the same windows run on (9.4M) and 0 and 0 (all
-# crashed) for 64 envs x 500 steps run on.
-PRESETS[("reinforce", "MarsLander-v0")].update(num_envs=32, rollout_len=2000, episodic=True)
+# crashed) for 64 envs x 500 steps run on. Such a batch gives 160 updates in 10M steps, and at
+# LunarLander's lr 3e-3 the policy was still near uniform at the end (entropy 1.13-1.16 nats of
+# 1.39); at lr 1.2e-2 (a sweep with 6e-3, the same 2 seeds, 10.3M): landed 24 and 0 (6e-3: 19
+# and 0), and the landing seed's training episodes landed 52% of the time in the last chunk
+# (6e-3: 40%), where no training episode at 3e-3 ever landed. The other seed still hovers.
+# Seeds 2 and 3 at 1.2e-2: 0 and 9 greedy, 0 and 27 sampled (benchmarks/RESULTS.md, stop 37).
+PRESETS[("reinforce", "MarsLander-v0")].update(num_envs=32, rollout_len=2000, episodic=True,
+                                               lr=1.2e-2)
 # The Ant: Brax PPO's published settings (4096 envs; 2048 x 32 sequences of 5 steps per batch =
 # 4096 envs x 80 steps; 4 epochs of 32 minibatches; discount 0.97; lr 3e-4; entropy 1e-2; reward
 # scaling 10; normalised observations; clip 0.3), with one 80-step rollout per env.
