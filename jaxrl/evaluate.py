@@ -164,6 +164,9 @@ def evaluate_params(algo, env, env_params, params, key, num_episodes: int = 32, 
     )(params, keys)
 
 
+# --------------------------------------------------------------------------------------------
+# python -m jaxrl.evaluate RUN_DIR
+# --------------------------------------------------------------------------------------------
 def episode_recorder(env, env_params, act, policy_params, renderer, max_frames: int = 1000):
     """`record(key)`: one greedy episode of one seed, drawn frame by frame, as (frames,
     return, length, terminated, final reward). Reset, step and policy are compiled once, for
@@ -259,7 +262,8 @@ def main(argv=None) -> int:
     p.add_argument("run_dir", help="a folder written by `python -m jaxrl.train`")
     p.add_argument("--episodes", type=int, default=32, help="greedy episodes per seed")
     p.add_argument("--seed-index", type=int, default=0, help="which seed the GIF shows")
-    p.add_argument("--gif", default=None, help="GIF path (default RUN_DIR/episode.gif)")
+    p.add_argument("--gif", default=None,
+                   help="GIF path (default RUN_DIR/episode.gif; episode_best.gif with --best)")
     p.add_argument("--no-gif", action="store_true", help="skip the GIF")
     p.add_argument("--fps", type=int, default=30)
     p.add_argument("--max-frames", type=int, default=600, help="frames kept of each episode")
@@ -317,6 +321,7 @@ def main(argv=None) -> int:
     ok = success(run.env, result, s.env_params)
     mode = "sampled" if args.sampled else "greedy"
     report = {"checkpoint": BEST_FILE if args.best else os.path.basename(saved[-1]),
+              **({"best_chunk_per_seed": extra["chunks"]} if args.best else {}),
               "episodes_per_seed": args.episodes,
               "actions": mode,
               "return_mean": float(returns.mean()),
@@ -332,7 +337,8 @@ def main(argv=None) -> int:
     if not args.no_gif and can_render(run.env):
         path, ret, length, gif_endings = save_episode_gif(
             run.env, s.env, s.env_params, s.algo, None, args.seed_index,
-            args.gif or os.path.join(args.run_dir, "episode.gif"), jax.random.key(run.seed + 11),
+            args.gif or os.path.join(args.run_dir, "episode_best.gif" if args.best
+                                     else "episode.gif"), jax.random.key(run.seed + 11),
             args.max_frames, args.fps, args.gif_episodes, params=params)
         report["gif"] = path
         report["gif_endings"] = gif_endings

@@ -263,6 +263,7 @@ def test_evaluate_a_run_folder_prints_success_and_writes_a_gif(tmp_path):
     assert f"best_policy.msgpack (training chunk per seed {chunks})" in best.stdout
     best_report = json.loads((out / "eval_best.json").read_text())
     assert best_report["checkpoint"] == "best_policy.msgpack"
+    assert best_report["best_chunk_per_seed"] == chunks
     assert len(best_report["return_per_seed"]) == 2
     assert json.loads((out / "eval.json").read_text()) == report
     bad = subprocess.run([sys.executable, "-m", "jaxrl.evaluate", str(tmp_path / "none")],
