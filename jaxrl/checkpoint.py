@@ -103,10 +103,14 @@ def load_tree(path: str, template) -> tuple[object, dict]:
         raw = serialization.msgpack_restore(f.read())
     tree = _from_leaves(template, raw["leaves"], path)
     for t, x in zip(jax.tree.leaves(template), jax.tree.leaves(tree)):
-        if np.shape(x) != np.shape(t):
-            raise ValueError(f"{path} does not match this run "
-                             f"(shape {np.shape(x)} where {np.shape(t)} was expected)")
+        _check_shape(path, t, x)
     return tree, raw["extra"]
+
+
+def _check_shape(path: str, template_leaf, leaf) -> None:
+    if np.shape(leaf) != np.shape(template_leaf):
+        raise ValueError(f"checkpoint {path} does not match this run's state "
+                         f"(shape {np.shape(leaf)} where {np.shape(template_leaf)} was expected)")
 
 
 def list_checkpoints(directory: str) -> list[str]:
@@ -132,9 +136,7 @@ def restore(path: str, template):
     def leaf(t, x):
         if isinstance(t, jax.Array) and jax.dtypes.issubdtype(t.dtype, jax.dtypes.prng_key):
             return jax.random.wrap_key_data(jax.numpy.asarray(x), impl=jax.random.key_impl(t))
-        if np.shape(x) != np.shape(t):
-            raise ValueError(f"checkpoint {path} does not match this run's state "
-                             f"(shape {np.shape(x)} where {np.shape(t)} was expected)")
+        _check_shape(path, t, x)
         return jax.numpy.asarray(x, dtype=t.dtype)
 
     return jax.tree.map(leaf, template, loaded)

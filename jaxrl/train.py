@@ -497,7 +497,6 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
     result = evaluate_states(run, algo, env, env_params, states, eval_key)
     result = jax.tree.map(sharding.to_host, result)  # gathered over processes
     returns = np.asarray(result.returns)  # [seeds, episodes]
-    success = evaluate.success(run.env, result, env_params)
     summary = {
         "algo": run.algo,
         "env": run.env,
@@ -513,17 +512,11 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
         "compiles": trainer.traces,
         "eval_episodes_per_seed": run.eval_episodes,
         "eval_epsilon": getattr(env, "eval_epsilon", 0.0),
-        "eval_return_mean": float(returns.mean()),
-        "eval_return_per_seed": [round(float(x), 3) for x in returns.mean(axis=1)],
-        "eval_success_rate_per_seed": None if success is None
-        else [round(float(x), 4) for x in np.asarray(success).mean(axis=1)],
+        **eval_numbers(run, result, env_params),
         # Greedy episodes that ran to the episode limit (a lander that hovers, a CartPole that
         # balances): neither ended by the env nor a success unless the env says so.
         "eval_time_limit_rate_per_seed": [
             round(float(x), 4) for x in (~np.asarray(result.terminated, bool)).mean(axis=1)],
-        # How the greedy episodes ended, for envs that name their endings (the landers: landed,
-        # crashed, asleep off the flag, time limit): where a lander that misses goes wrong.
-        "eval_endings_per_seed": evaluate.ending_rates(run.env, result, env_params),
         **training_success.summary(),
     }
     summary["best_policy"], best_params = best_policy_summary(
@@ -562,25 +555,34 @@ def best_policy_summary(run: RunConfig, algo, env, env_params, states, best, key
     (the final evaluation's: the same episodes' randomness): a seed without a scored chunk plays
     its final policy."""
     import jax
-    import numpy as np
 
-    from jaxrl import evaluate, sharding
+    from jaxrl import sharding
     from jaxrl.best import or_final
 
     final = jax.tree.map(sharding.to_host, jax.vmap(algo.policy_params)(states))
     params = or_final(best.params, best.chunks, final)
-    result = evaluate_policy(run, algo, env, env_params, params, key)
-    result = jax.tree.map(sharding.to_host, result)
+    result = jax.tree.map(sharding.to_host,
+                          evaluate_policy(run, algo, env, env_params, params, key))
+    return {**best.extra(), **eval_numbers(run, result, env_params)}, params
+
+
+def eval_numbers(run: RunConfig, result, env_params) -> dict:
+    """The evaluation's summary.json numbers from a host EpisodeResult [seeds, episodes]: mean
+    return, per seed return and success rate, and how the episodes ended, for envs that name
+    their endings (the landers: landed, crashed, asleep off the flag, time limit)."""
+    import numpy as np
+
+    from jaxrl import evaluate
+
     returns = np.asarray(result.returns)
     success = evaluate.success(run.env, result, env_params)
     return {
-        **best.extra(),
         "eval_return_mean": float(returns.mean()),
         "eval_return_per_seed": [round(float(x), 3) for x in returns.mean(axis=1)],
         "eval_success_rate_per_seed": None if success is None
         else [round(float(x), 4) for x in np.asarray(success).mean(axis=1)],
         "eval_endings_per_seed": evaluate.ending_rates(run.env, result, env_params),
-    }, params
+    }
 
 
 def report(summary: dict, out_dir: str | None) -> None:
