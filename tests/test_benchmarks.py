@@ -253,3 +253,31 @@ def test_ant_refuses_extra_flags_that_its_own_flags_would_override(capsys):
         with pytest.raises(SystemExit):
             ant.main(["--parts", "ppo", f"--extra={extra}"])
         assert f"would be overridden: use {own}" in capsys.readouterr().err
+
+
+def test_learning_on_off_quick(tmp_path):
+    import jax.numpy as jnp
+    import learning_on_off
+    import pytest
+
+    hp = {k: jnp.float32(v) for k, v in
+          {"lr": 1e-3, "actor_lr": 3e-4, "critic_lr": 1e-3, "gamma": 0.99, "tau": 0.005}.items()}
+    assert {k: float(v) for k, v in learning_on_off.frozen(hp).items()} == approx(
+        {"lr": 0.0, "actor_lr": 0.0, "critic_lr": 0.0, "gamma": 0.99, "tau": 0.005})
+    out = tmp_path / "on_off.json"
+    result = learning_on_off.main(["--quick", "--json", str(out)])
+    assert out.exists() and (result["algo"], result["env"]) == ("a3c", "CartPole-v1")
+    # 64 rounds of 4 actors x 2 envs x A3C's default t_max of 5 steps.
+    assert result["updates"] == 64 and result["env_steps_per_seed"] == 64 * 4 * 2 * 5
+    learning, still = result["learning"], result["frozen"]
+    # Learning moves every seed's policy; at rate 0 not one parameter moves.
+    assert all(m > 0 for m in learning["policy_change_per_seed"])
+    assert still["policy_change_per_seed"] == [0.0, 0.0]
+    for part in (learning, still):
+        assert len(part["episodes_per_seed"]) == 2 and all(e > 0 for e in part["episodes_per_seed"])
+        assert all(0.0 <= r <= 1.0 for r in part["success_rate_per_seed"])
+        # CartPole pays 1 a step: a finished episode's mean return is at least 8 steps' worth.
+        assert all(r >= 8.0 for r in part["return_per_seed"])
+    with pytest.raises(SystemExit) as e:
+        learning_on_off.main([str(tmp_path)])
+    assert str(e.value) == f"learning_on_off.py: error: no config.json in {tmp_path}"
