@@ -20,12 +20,14 @@ of `benchmarks/landers.py --out`'s folders).
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
+sys.path.insert(0, HERE)
+
+from common import write_json  # noqa: E402
 
 
 def run_parser(doc: str, episodes: int, key: int) -> argparse.ArgumentParser:
@@ -39,14 +41,6 @@ def run_parser(doc: str, episodes: int, key: int) -> argparse.ArgumentParser:
     p.add_argument("--key", type=int, default=key, help="PRNG seed of the episodes")
     p.add_argument("--json", default=None, help="also write the results here")
     return p
-
-
-def write_json(path: str, result: dict) -> None:
-    """`result` to `path` whole or not at all (a temporary file, then a rename)."""
-    tmp = path + ".tmp"
-    with open(tmp, "w") as f:
-        json.dump(result, f, indent=1)
-    os.replace(tmp, path)
 
 
 def parse(argv):
