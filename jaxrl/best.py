@@ -14,6 +14,14 @@ that order: the success rate by the env's rule (`jaxrl.success`: a landing on Ma
 spec's reward, never beats one that lands. The training episodes are the policy's own
 (sampled actions, DQN's epsilon, DDPG's noise), not greedy test episodes: the choice sees
 nothing the final evaluation measures. A chunk without a finished episode scores nothing.
+
+Training episodes can flatter a policy that updates often: A3C on the Mars lander lands 58-61%
+of its training episodes while it learns and 18-19% with its params frozen
+(benchmarks/learning_on_off.py), since it adapts within an episode through its own pushes.
+With `--keep-best-episodes N` each chunk's policy is scored instead by N greedy episodes of its
+own, played frozen (`episode_scores`), on keys drawn per chunk and never the final
+evaluation's, as a held-out evaluation (Stable-Baselines3's EvalCallback) does; this costs an
+evaluation per chunk.
 """
 
 from __future__ import annotations
@@ -39,6 +47,16 @@ def chunk_scores(metrics: dict, has_rule: bool) -> np.ndarray:
     return score
 
 
+def episode_scores(success, returns) -> np.ndarray:
+    """[S, 2] (success rate, mean return) of evaluation episodes [S, episodes]: `success` the
+    episodes' success flags (None for an env without a rule: rate 0), `returns` their
+    returns."""
+    returns = np.asarray(returns, np.float64)
+    rate = np.zeros(returns.shape[0]) if success is None \
+        else np.asarray(success, np.float64).mean(axis=1)
+    return np.stack([rate, returns.mean(axis=1)], axis=1)
+
+
 def beats(score: np.ndarray, best: np.ndarray) -> np.ndarray:
     """[S] bool: `score` is better than `best`, success rate first, then return."""
     return (score[:, 0] > best[:, 0]) | ((score[:, 0] == best[:, 0]) & (score[:, 1] > best[:, 1]))
@@ -60,14 +78,17 @@ class BestPolicy:
     """A loop callback that keeps each seed's best policy params on the host (and in `path`).
 
     `template`: the policy params of a fresh init, [S, ...] (the structure a saved file is
-    restored into on `--resume`)."""
+    restored into on `--resume`). `scorer(index, params) -> [S, 2]`, if given, scores chunk
+    `index`'s policy params [S, ...] (host arrays) in place of its training episodes;
+    `scored_by` says how, for the summary."""
 
     def __init__(self, algo, has_rule: bool, template, path: str | None = None,
-                 steps_per_chunk: int = 0):
+                 steps_per_chunk: int = 0, scorer=None, scored_by: str = "training episodes"):
         from jaxrl import checkpoint
 
         self.algo, self.has_rule, self.path = algo, has_rule, path
         self.steps_per_chunk = steps_per_chunk
+        self.scorer, self.scored_by = scorer, scored_by
         num = jax.tree.leaves(template)[0].shape[0]
         self.params = None
         self.scores = np.full((num, 2), -np.inf)
@@ -84,12 +105,18 @@ class BestPolicy:
         from jaxrl import checkpoint
         from jaxrl.sharding import to_host
 
-        score = chunk_scores(info.metrics, self.has_rule)
+        now = None
+        if self.scorer is None:
+            score = chunk_scores(info.metrics, self.has_rule)
+        else:
+            now = jax.tree.map(to_host, jax.vmap(self.algo.policy_params)(states))
+            score = np.asarray(self.scorer(info.index, now), np.float64)
         better = beats(score, self.scores)
         if not better.any():
             return
         # Every process gathers (a collective under jax.distributed); process 0 writes.
-        now = jax.tree.map(to_host, jax.vmap(self.algo.policy_params)(states))
+        if now is None:
+            now = jax.tree.map(to_host, jax.vmap(self.algo.policy_params)(states))
         self.params = jax.tree.map(np.array, now) if self.params is None \
             else per_seed_where(better, now, self.params)
         self.scores = np.where(better[:, None], score, self.scores)
@@ -98,15 +125,18 @@ class BestPolicy:
             checkpoint.save_tree(self.path, self.params, self.extra())
 
     def extra(self) -> dict:
-        """The plain values saved beside the params (and reported in summary.json)."""
+        """The plain values saved beside the params (and reported in summary.json): each seed's
+        chosen chunk, its env steps and its score (success rate and mean return of the episodes
+        `scored_by` names)."""
         found = self.chunks >= 0
         return {
+            "scored_by": self.scored_by,
             "scores": self.scores.tolist(),
             "chunks": self.chunks.tolist(),
             "env_steps_per_seed": [int((c + 1) * self.steps_per_chunk) if f else None
                                    for c, f in zip(self.chunks, found)],
-            "train_success_rate_per_seed": [round(float(s), 4) if f else None
+            "score_success_rate_per_seed": [round(float(s), 4) if f else None
                                             for s, f in zip(self.scores[:, 0], found)],
-            "train_return_per_seed": [round(float(s), 3) if f else None
+            "score_return_per_seed": [round(float(s), 3) if f else None
                                       for s, f in zip(self.scores[:, 1], found)],
         }

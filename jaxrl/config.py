@@ -194,6 +194,9 @@ class RunConfig:
     devices: str = "1"  # "all" or N: shard runs (or one run's envs) over N devices
     time_limit: float = 0.0  # seconds of wall-clock (compile included); 0 = none
     keep_best: bool = False  # keep each seed's best policy so far (jaxrl.best)
+    # > 0: score each chunk's policy by this many greedy episodes of its own (implies
+    # keep_best); 0: by the chunk's training episodes
+    keep_best_episodes: int = 0
     out: str | None = None
 
 
@@ -289,7 +292,10 @@ def _validate(run: RunConfig, algo_cfg, env, env_params) -> None:
         raise ConfigError(f"--time-limit must be >= 0 seconds (0: none), got {run.time_limit}")
     if run.scan_unroll < 1:
         raise ConfigError(f"--scan-unroll must be >= 1, got {run.scan_unroll}")
-    for name in ("chunk_updates", "checkpoint_every"):
+    if run.keep_best_episodes and getattr(env, "is_batch_env", False):
+        raise ConfigError(f"--keep-best-episodes plays JAX envs; {run.env} is a batch-level env "
+                          "(use --keep-best alone: its training episodes score it)")
+    for name in ("chunk_updates", "checkpoint_every", "keep_best_episodes"):
         if getattr(run, name) < 0:
             raise ConfigError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(run, name)}")
     space = env.action_space if getattr(env, "is_batch_env", False) else \

@@ -53,11 +53,20 @@ RUN_FLAGS = {
                      "with jax.sharding"),
     "time_limit": (float, "stop after the chunk that ends past this many seconds of "
                           "wall-clock, compile included, then evaluate (0: no limit)"),
+    "keep_best_episodes": (int, "with N > 0, --keep-best scores each chunk's policy by N "
+                                "greedy episodes of its own (keys of their own per chunk, never "
+                                "the final evaluation's) instead of the chunk's training "
+                                "episodes; implies --keep-best"),
     "out": (str, "run folder (default runs/<env>_<algo>_<time>)"),
 }
 # Several processes (hosts): jax.distributed; also read from JAX_COORDINATOR_ADDRESS,
 # JAX_NUM_PROCESSES and JAX_PROCESS_ID.
 DISTRIBUTED_FLAGS = ("--coordinator", "--num-processes", "--process-id")
+
+# The PRNG seed offsets of the final evaluation's episodes and of --keep-best-episodes' per-chunk
+# episodes (folded with the chunk index): the choice never plays a test episode.
+EVAL_KEY_OFFSET = 1_000_003
+SELECT_KEY_OFFSET = 2_000_003
 
 
 def _parse_value(text: str):
@@ -114,7 +123,8 @@ def build_parser(algo: str) -> argparse.ArgumentParser:
                      "--time-limit for this session)")
     run.add_argument("--keep-best", action="store_true",
                      help="also keep each seed's best policy so far, by the success rate and "
-                     "then the mean return of each chunk's training episodes, in "
+                     "then the mean return of each chunk's training episodes (or, with "
+                     "--keep-best-episodes N, of N greedy episodes of each chunk's policy), in "
                      "RUN_DIR/best_policy.msgpack, and evaluate it at the end as well "
                      "(summary.json's best_policy; python -m jaxrl.evaluate RUN_DIR --best)")
     run.add_argument("--quiet", action="store_true", help="no progress bar, only the summary")
@@ -199,6 +209,8 @@ def parse_args(argv: list[str]) -> tuple[RunConfig, object, dict]:
     if unknown:
         raise ConfigError(f"unknown key {sorted(unknown)[0]!r} in --config")
     run = RunConfig(**run_values)
+    if run.keep_best_episodes > 0:
+        run.keep_best = True
 
     cfg_cls = algo_config_class(algo)
     cfg_fields = {f.name: f for f in dataclasses.fields(cfg_cls)}
@@ -462,9 +474,13 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
     if run.keep_best:
         from jaxrl.best import FILE, BestPolicy
 
+        scorer = selection_scorer(run, algo, env, env_params) if run.keep_best_episodes \
+            else None
         best = BestPolicy(algo, has_rule, jax.vmap(algo.policy_params)(states),
                           os.path.join(out_dir, FILE) if out_dir else None,
-                          trainer.steps_per_chunk)
+                          trainer.steps_per_chunk, scorer,
+                          f"{run.keep_best_episodes} greedy episodes per chunk" if scorer
+                          else "training episodes")
         callbacks.append(best)
     progress = Progress(steps_per_seed, num_runs, quiet, desc=f"{run.algo} {run.env}")
     callbacks.append(progress)
@@ -493,7 +509,7 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
         checkpoint.save(ckpt_dir, last_chunk, states, keep=run.keep_checkpoints)
     steps_per_seed = (start_chunk + chunks_run) * trainer.steps_per_chunk
 
-    eval_key = jax.random.key(run.seed + 1_000_003)
+    eval_key = jax.random.key(run.seed + EVAL_KEY_OFFSET)
     result = evaluate_states(run, algo, env, env_params, states, eval_key)
     result = jax.tree.map(sharding.to_host, result)  # gathered over processes
     returns = np.asarray(result.returns)  # [seeds, episodes]
@@ -548,6 +564,31 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
     summary["history"] = history
     summary["best_policy_params"] = best_params
     return summary
+
+
+def selection_key(run: RunConfig, chunk: int):
+    """The key of chunk `chunk`'s --keep-best-episodes episodes."""
+    import jax
+
+    return jax.random.fold_in(jax.random.key(run.seed + SELECT_KEY_OFFSET), chunk)
+
+
+def selection_scorer(run: RunConfig, algo, env, env_params):
+    """`scorer(chunk, params) -> [S, 2]` for `jaxrl.best.BestPolicy`: the success rate and mean
+    return of `run.keep_best_episodes` greedy episodes per seed of policy params [S, ...], on
+    chunk `chunk`'s own keys (`selection_key`); the final evaluation's code path, compiled once
+    for every chunk."""
+    import jax
+
+    from jaxrl import evaluate
+    from jaxrl.best import episode_scores
+
+    def scorer(chunk, params):
+        result = jax.device_get(evaluate.evaluate_params(
+            algo, env, env_params, params, selection_key(run, chunk), run.keep_best_episodes))
+        return episode_scores(evaluate.success(run.env, result, env_params), result.returns)
+
+    return scorer
 
 
 def best_policy_summary(run: RunConfig, algo, env, env_params, states, best, key):
@@ -619,7 +660,8 @@ def report(summary: dict, out_dir: str | None) -> None:
     b = summary.get("best_policy")
     if b:
         rates = b["eval_success_rate_per_seed"]
-        print(f"best policy (training chunk per seed {b['chunks']}): {greedy} mean return "
+        print(f"best policy (chunk per seed {b['chunks']}, scored by "
+              f"{b.get('scored_by', 'training episodes')}): {greedy} mean return "
               f"{b['eval_return_mean']:.1f}"
               + ("" if rates is None else f", success rate {np.mean(rates):.0%}")
               + "; in best_policy.msgpack" * bool(out_dir))

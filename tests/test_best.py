@@ -48,7 +48,7 @@ def test_each_seed_keeps_the_policy_of_its_best_chunk(tmp_path):
     np.testing.assert_allclose(best.scores, [[0.5, 90.0], [0.0, 3.0], [0.1, -9.0]])
     extra = best.extra()
     assert extra["env_steps_per_seed"] == [300, 300, 400]
-    assert extra["train_success_rate_per_seed"] == [0.5, 0.0, 0.1]
+    assert extra["score_success_rate_per_seed"] == [0.5, 0.0, 0.1]
     # A resumed run carries on from the saved file: same params, scores and chunks, and a
     # chunk that only equals a seed's best does not replace it.
     again = BestPolicy(FAKE, True, template, path, steps_per_chunk=100)
@@ -70,3 +70,53 @@ def test_no_file_is_written_before_a_seed_has_a_scored_chunk(tmp_path):
     assert or_final(best.params, best.chunks, final) is final
     np.testing.assert_array_equal(or_final({"w": np.array([1.0, 2.0])}, [-1, 5], final)["w"],
                                   [7.0, 2.0])
+
+
+def test_a_scorer_replaces_the_training_episodes():
+    # The chunks' training episodes favour chunk 0; the scorer (a stand-in for
+    # --keep-best-episodes' greedy episodes) scores each seed by its params: chunk 1 for seed 0
+    # (params 2), chunk 0 for seed 1 (params 1, negated by the scorer).
+    calls = []
+
+    def scorer(index, params):
+        calls.append(index)
+        w = np.asarray(params["w"])[:, 0]
+        return np.stack([np.zeros(2), w * np.array([1.0, -1.0])], axis=1)
+
+    best = BestPolicy(FAKE, True, {"w": jnp.zeros((2, 1))}, scorer=scorer,
+                      scored_by="2 greedy episodes per chunk")
+    metrics = [_metrics([5, 5], [5, 5], [50.0, 50.0]), _metrics([5, 5], [0, 0], [0.0, 0.0])]
+    for i, m in enumerate(metrics):
+        best(SimpleNamespace(index=i, metrics=m), {"w": jnp.full((2, 1), i + 1.0)})
+    assert calls == [0, 1]
+    np.testing.assert_array_equal(best.chunks, [1, 0])
+    np.testing.assert_array_equal(best.params["w"], [[2.0], [1.0]])
+    assert best.extra()["scored_by"] == "2 greedy episodes per chunk"
+    assert best.extra()["score_return_per_seed"] == [2.0, -1.0]
+
+
+def test_keep_best_episodes_scores_each_chunk_by_greedy_episodes_of_its_own(tmp_path):
+    # A short CartPole run: each seed's kept score is what its kept params play on the greedy
+    # episodes of the chunk that chose them (the keys of that chunk, not the final evaluation's),
+    # and the summary says how the chunks were scored.
+    from jaxrl import evaluate
+    from jaxrl.best import episode_scores
+    from jaxrl.train import parse_args, selection_key, setup, train
+
+    run, cfg, _ = parse_args(["--algo", "a2c", "--env", "CartPole-v1", "--num-seeds", "2",
+                              "--total-steps", "24000", "--chunk-updates", "50",
+                              "--eval-episodes", "4", "--keep-best-episodes", "6",
+                              "--checkpoint-every", "0"])
+    assert run.keep_best  # implied
+    summary = train(run, cfg, out_dir=str(tmp_path / "run"))
+    b = summary["best_policy"]
+    assert b["scored_by"] == "6 greedy episodes per chunk"
+    assert all(c >= 0 for c in b["chunks"])
+    s = setup(run, cfg)
+    params = summary["best_policy_params"]
+    for seed, chunk in enumerate(b["chunks"]):
+        result = evaluate.evaluate_params(s.algo, s.env, s.env_params, params,
+                                          selection_key(run, chunk), 6)
+        score = episode_scores(evaluate.success(run.env, result, s.env_params), result.returns)
+        np.testing.assert_allclose(score[seed], b["scores"][seed], rtol=1e-6)
+    assert (tmp_path / "run" / "best_policy.msgpack").exists()

@@ -106,6 +106,8 @@ BAD = [
     ["--algo", "reinforce", "--baseline", "median"],
     ["--eval-episodes", "0"],
     ["--checkpoint-every", "-1"],
+    ["--keep-best-episodes", "-1"],
+    ["--algo", "a2c", "--env", "gym:CartPole-v1", "--keep-best-episodes", "4"],  # a host env
     ["--keep-checkpoints", "0"],
     ["--resume", "/nonexistent/run"],
     ["--algo", "dqn", "--env", "Pendulum-v1"],  # discrete-only algorithm, continuous env
@@ -219,7 +221,7 @@ def test_evaluate_a_run_folder_prints_success_and_writes_a_gif(tmp_path):
     p = cli("--quiet", "--algo", "a2c", "--total-steps", "20000", "--num-seeds", "2",
             "--eval-episodes", "2", "--keep-best", "--out", str(out))
     assert p.returncode == 0, p.stderr
-    assert "best policy (training chunk per seed [" in p.stdout
+    assert "best policy (chunk per seed [" in p.stdout and "scored by training episodes" in p.stdout
     env = dict(os.environ, PYTHONPATH=ROOT)
     ev = subprocess.run([sys.executable, "-m", "jaxrl.evaluate", str(out), "--episodes", "4",
                          "--max-frames", "8", "--gif-episodes", "2"], capture_output=True,

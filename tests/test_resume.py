@@ -57,7 +57,7 @@ def _check_the_best_policy_is_its_best_chunks(run_dir):
                                template)
     kept, extra = checkpoint.load_tree(os.path.join(run_dir, FILE),
                                        jax.tree.map(np.asarray, template.params))
-    assert extra["chunks"] == [want] and extra["train_success_rate_per_seed"] == [
+    assert extra["chunks"] == [want] and extra["score_success_rate_per_seed"] == [
         round(float(rate[want]), 4)]
     for a, b in zip(jax.tree.leaves(kept), jax.tree.leaves(saved.params), strict=True):
         np.testing.assert_array_equal(a, b)
