@@ -19,9 +19,9 @@ Training episodes can flatter a policy that updates often: A3C on the Mars lande
 of its training episodes while it learns and 18-19% with its params frozen
 (benchmarks/learning_on_off.py), since it adapts within an episode through its own pushes.
 With `--keep-best-episodes N` each chunk's policy is scored instead by N greedy episodes of its
-own, played frozen (`episode_scores`), on keys drawn per chunk and never the final
-evaluation's, as a held-out evaluation (Stable-Baselines3's EvalCallback) does; this costs an
-evaluation per chunk.
+own, played with its params as they are at the chunk's end (`episode_scores` of them), on keys
+drawn per chunk and never the final evaluation's, as a held-out evaluation (Stable-Baselines3's
+EvalCallback) does; this costs an evaluation per chunk.
 """
 
 from __future__ import annotations
