@@ -45,14 +45,14 @@ def test_ddpg_learns_pendulum():
 
 
 def test_td3_learns_pendulum():
-    # Four seeds and (128, 128) layers (CPU budget); a random policy scores about -1200 to -1500.
-    # Measured on an AMD EPYC CPU: -208.7, -705.1, -269.2 and -298.4 (the first two are what a
-    # two-seed run scored; on the CPU of earlier sessions the same two scored -224 and -216: the
-    # float rounding of another CPU is another trajectory). TD3's delayed actor learns more
-    # slowly than DDPG here, so one seed in four may still be on its way at 20k steps.
-    returns, _ = train_eval("td3", "Pendulum-v1", seed=7, num_seeds=4, hidden=(128, 128))
+    # Two seeds and (128, 128) layers (CPU budget); a random policy scores about -1200 to -1500.
+    # 30k steps, not the preset's 20k: at 20k seed 7's second seed scored -705 on an AMD EPYC
+    # CPU (-216 on the CPU of earlier sessions: another CPU's rounding, another trajectory);
+    # at 30k, -104 and -156 there (TD3's delayed actor learns more slowly than DDPG here).
+    returns, _ = train_eval("td3", "Pendulum-v1", total_steps=30_000, seed=7, num_seeds=2,
+                            hidden=(128, 128))
     print("td3 Pendulum-v1 greedy returns per seed:", returns)
-    assert np.sum(returns >= -500) >= 3 and np.all(returns >= -900), returns
+    assert np.all(returns >= -500), returns
 
 
 def test_a3c_with_eight_actors_learns_cartpole():
