@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import sys
+from typing import Any, Callable, NamedTuple
 
 
 def stub_seaborn() -> None:
@@ -15,6 +16,46 @@ def stub_seaborn() -> None:
 
     if "seaborn" not in sys.modules and importlib.util.find_spec("seaborn") is None:
         sys.modules["seaborn"] = types.ModuleType("seaborn")
+
+
+class LoadedRun(NamedTuple):
+    """A run folder read back: its config, its `jaxrl.train.setup`, its newest checkpoint and
+    the states restored from it; `fresh` is the init the states were restored into (its envs
+    are the fresh ones of `init_key`)."""
+
+    run: Any
+    cfg: Any
+    setup: Any
+    checkpoint: str
+    states: Any
+    fresh: Any
+
+
+def load_run(run_dir: str, prog: str, check: Callable[[Any], str | None] | None = None,
+             init_key: int | None = None) -> LoadedRun:
+    """Read a folder written by `python -m jaxrl.train`: its config.json, and the states of its
+    newest checkpoint restored into an init from `jax.random.key(init_key)` (the run's seed if
+    None). Each problem is a one-line error named after `prog`: no config, `check(run)`'s
+    message (called before anything is built), no checkpoint."""
+    import jax
+
+    from jaxrl import checkpoint
+    from jaxrl.train import parse_args, restore_states, setup
+
+    config = os.path.join(run_dir, "config.json")
+    if not os.path.isfile(config):
+        raise SystemExit(f"{prog}: error: no config.json in {run_dir}")
+    run, cfg, _ = parse_args(["--config", config])
+    problem = check(run) if check else None
+    if problem:
+        raise SystemExit(f"{prog}: error: {problem}")
+    saved = checkpoint.list_checkpoints(os.path.join(run_dir, "checkpoints"))
+    if not saved:
+        raise SystemExit(f"{prog}: error: {run_dir} has no checkpoint")
+    s = setup(run, cfg)
+    key = run.seed if init_key is None else init_key
+    fresh = s.trainer.init(jax.random.key(key), s.hp, seeds_per_member=run.num_seeds)
+    return LoadedRun(run, cfg, s, saved[-1], restore_states(saved[-1], fresh, s.env), fresh)
 
 
 def write_json(path: str | None, results: dict) -> None:

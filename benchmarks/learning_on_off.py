@@ -30,7 +30,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 sys.path.insert(0, HERE)
 
-from common import write_json  # noqa: E402
+from common import load_run, write_json  # noqa: E402
 
 # The hyper-parameters that are learning rates, in every agent's config.
 RATES = ("lr", "actor_lr", "critic_lr")
@@ -77,25 +77,13 @@ def summarise(counts, moved) -> dict:
 
 
 def compare(run_dir: str, updates: int, key: int, prog: str = "learning_on_off.py") -> dict:
-    import jax
-
-    from jaxrl import checkpoint
-    from jaxrl.train import parse_args, restore_states, setup
-
-    config = os.path.join(run_dir, "config.json")
-    if not os.path.isfile(config):
-        raise SystemExit(f"{prog}: error: no config.json in {run_dir}")
-    saved = checkpoint.list_checkpoints(os.path.join(run_dir, "checkpoints"))
-    if not saved:
-        raise SystemExit(f"{prog}: error: {run_dir} has no checkpoint")
-    run, cfg, _ = parse_args(["--config", config])
-    s = setup(run, cfg)
+    # Fresh envs (and, for the structure, a fresh init) from a key of their own.
+    loaded = load_run(run_dir, prog, init_key=key)
+    run, s = loaded.run, loaded.setup
     if not s.algo.vmap_seeds:
         raise SystemExit(f"{prog}: error: {run.env} steps a host emulator pool; this script "
                          "replays JAX envs only")
-    # Fresh envs (and, for the structure, a fresh init) from a key of their own.
-    fresh = s.trainer.init(jax.random.key(key), s.hp, seeds_per_member=run.num_seeds)
-    states = restore_states(saved[-1], fresh, s.env).replace(env=fresh.env)
+    states = loaded.states.replace(env=loaded.fresh.env)
     play = make_play(s.algo, updates)
     learning = summarise(*play(states))
     still = summarise(*play(states.replace(hp=frozen(states.hp))))
@@ -103,7 +91,7 @@ def compare(run_dir: str, updates: int, key: int, prog: str = "learning_on_off.p
         raise SystemExit(f"{prog}: error: the policy params moved with every learning rate at "
                          f"0 ({still['policy_change_per_seed']}); {run.algo} has a rate this "
                          f"script does not know (it zeroes {', '.join(RATES)})")
-    return {"run_dir": run_dir, "algo": run.algo, "env": run.env, "checkpoint": saved[-1],
+    return {"run_dir": run_dir, "algo": run.algo, "env": run.env, "checkpoint": loaded.checkpoint,
             "updates": updates, "env_steps_per_seed": updates * s.algo.steps_per_update,
             "key": key, "learning": learning, "frozen": still}
 

@@ -27,7 +27,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 sys.path.insert(0, HERE)
 
-from common import write_json  # noqa: E402
+from common import load_run, write_json  # noqa: E402
 
 
 def run_parser(doc: str, episodes: int, key: int) -> argparse.ArgumentParser:
@@ -58,26 +58,17 @@ def load(run_dir: str, seed_index: int, prog: str = "mars_rest.py"):
     one-line error, named after `prog`, for a folder that is not a Mars run with one."""
     import jax
 
-    from jaxrl import checkpoint
-    from jaxrl.train import parse_args, restore_states, setup
+    def check(run):
+        if not run.env.startswith("MarsLander"):
+            return f"{run_dir} trained {run.env}, not a Mars lander"
+        if not 0 <= seed_index < run.num_seeds:
+            return f"--seed-index {seed_index} is outside the run's {run.num_seeds} seed(s)"
+        return None
 
-    config = os.path.join(run_dir, "config.json")
-    if not os.path.exists(config):
-        raise SystemExit(f"{prog}: error: no config.json in {run_dir}")
-    run, cfg, _ = parse_args(["--config", config])
-    if not run.env.startswith("MarsLander"):
-        raise SystemExit(f"{prog}: error: {run_dir} trained {run.env}, not a Mars lander")
-    if not 0 <= seed_index < run.num_seeds:
-        raise SystemExit(f"{prog}: error: --seed-index {seed_index} is outside the run's "
-                         f"{run.num_seeds} seed(s)")
-    saved = checkpoint.list_checkpoints(os.path.join(run_dir, "checkpoints"))
-    if not saved:
-        raise SystemExit(f"{prog}: error: {run_dir} has no checkpoint")
-    s = setup(run, cfg)
-    states = s.trainer.init(jax.random.key(run.seed), s.hp, seeds_per_member=run.num_seeds)
-    states = restore_states(saved[-1], states, s.env)
-    params = jax.tree.map(lambda x: x[seed_index], jax.vmap(s.algo.policy_params)(states))
-    return s, params, float(getattr(cfg, "gamma", 0.99))
+    loaded = load_run(run_dir, prog, check)
+    s = loaded.setup
+    params = jax.tree.map(lambda x: x[seed_index], jax.vmap(s.algo.policy_params)(loaded.states))
+    return s, params, float(getattr(loaded.cfg, "gamma", 0.99))
 
 
 def q_function(s):

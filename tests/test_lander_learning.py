@@ -120,3 +120,26 @@ def test_the_mars_scripts_refuse_a_folder_without_a_run_in_one_line_naming_thems
         with pytest.raises(SystemExit) as e:
             script.main([str(tmp_path)])
         assert str(e.value) == f"{name}: error: no config.json in {tmp_path}"
+
+
+def test_the_mars_scripts_check_the_run_before_they_build_it(tmp_path):
+    """benchmarks/common.load_run: the env and seed checks come before the checkpoint is looked
+    for, and a Mars run without one says so; a config.json alone is enough to reach each."""
+    import json
+
+    def folder(name, env):
+        run_dir = tmp_path / name
+        run_dir.mkdir()
+        (run_dir / "config.json").write_text(json.dumps({"algo": "dqn", "env": env,
+                                                         "num_seeds": 2}))
+        return str(run_dir)
+
+    cartpole, mars = folder("cartpole", "CartPole-v1"), folder("mars", "MarsLander-v0")
+    cases = [([cartpole], f"{cartpole} trained CartPole-v1, not a Mars lander"),
+             ([mars, "--seed-index", "2"], "--seed-index 2 is outside the run's 2 seed(s)"),
+             ([mars], f"{mars} has no checkpoint")]
+    for script, name in ((mars_endings, "mars_endings.py"), (mars_rest, "mars_rest.py")):
+        for argv, message in cases:
+            with pytest.raises(SystemExit) as e:
+                script.main(argv)
+            assert str(e.value) == f"{name}: error: {message}"
