@@ -7,7 +7,10 @@ learning rate set to 0 ("frozen": the policy params stay the checkpoint's, the p
 `jaxrl.evaluate --sampled` plays, with the same training-time actions). Per seed it prints the
 episodes that finished, their success rate under the env's rule (`jaxrl.success`) and their
 mean return, and how far the policy params moved (largest absolute change: 0 when frozen, which
-the script checks).
+the script checks). A third play ("after") is frozen too, from the same fresh envs and keys
+but with the params the learning play ended with: it tells learning progress (the params got
+better over the updates: "after" plays at least as well as "learning") from adaptation within
+an episode (the landings need the updates themselves: "after" falls back towards "frozen").
 
 Training metrics (metrics.csv, the learning curve, `--keep-best`'s choice, `landers.py`'s solve
 line) are measured while the agent learns. Where the two plays differ by much more than their
@@ -46,8 +49,8 @@ def frozen(hp: dict) -> dict:
 
 def make_play(algo, updates: int):
     """A jitted function: `updates` training updates of every seed from `states` -> (summed
-    episode counts per seed, the largest absolute change of each seed's policy params). One
-    compile serves both plays (the rates are leaves of the state)."""
+    episode counts per seed, the largest absolute change of each seed's policy params, the
+    states after). One compile serves every play (the rates are leaves of the state)."""
     import jax
     import jax.numpy as jnp
 
@@ -56,12 +59,25 @@ def make_play(algo, updates: int):
         state, stacked = jax.lax.scan(lambda st, _: algo.update(st), state, None, updates)
         moved = jax.tree.map(lambda a, b: jnp.max(jnp.abs(a - b)), algo.policy_params(state),
                              before)
-        return {k: jnp.sum(stacked[k]) for k in COUNTS}, jnp.max(jnp.stack(jax.tree.leaves(moved)))
+        counts = {k: jnp.sum(stacked[k]) for k in COUNTS}
+        return counts, jnp.max(jnp.stack(jax.tree.leaves(moved))), state
 
     return jax.jit(jax.vmap(one))
 
 
-def summarise(counts, moved) -> dict:
+def restart(end, start, fresh_env):
+    """`end` (a play's last states: its params, optimiser, counters) on the fresh envs and with
+    the PRNG keys of `start`, so that another play meets the same episodes."""
+    import jax
+
+    def pick(e, s):
+        is_key = hasattr(e, "dtype") and jax.dtypes.issubdtype(e.dtype, jax.dtypes.prng_key)
+        return s if is_key else e
+
+    return jax.tree.map(pick, end, start).replace(env=fresh_env)
+
+
+def summarise(counts, moved, _states=None) -> dict:
     import numpy as np
 
     counts = {k: np.asarray(v, np.float64) for k, v in counts.items()}
@@ -85,15 +101,19 @@ def compare(run_dir: str, updates: int, key: int, prog: str = "learning_on_off.p
                          "replays JAX envs only")
     states = loaded.states.replace(env=loaded.fresh.env)
     play = make_play(s.algo, updates)
-    learning = summarise(*play(states))
+    *learnt, end = play(states)
+    learning = summarise(*learnt)
     still = summarise(*play(states.replace(hp=frozen(states.hp))))
-    if any(m != 0.0 for m in still["policy_change_per_seed"]):
-        raise SystemExit(f"{prog}: error: the policy params moved with every learning rate at "
-                         f"0 ({still['policy_change_per_seed']}); {run.algo} has a rate this "
-                         f"script does not know (it zeroes {', '.join(RATES)})")
+    after = restart(end, states, loaded.fresh.env)
+    after = summarise(*play(after.replace(hp=frozen(after.hp))))
+    for part in (still, after):
+        if any(m != 0.0 for m in part["policy_change_per_seed"]):
+            raise SystemExit(f"{prog}: error: the policy params moved with every learning rate "
+                             f"at 0 ({part['policy_change_per_seed']}); {run.algo} has a rate "
+                             f"this script does not know (it zeroes {', '.join(RATES)})")
     return {"run_dir": run_dir, "algo": run.algo, "env": run.env, "checkpoint": loaded.checkpoint,
             "updates": updates, "env_steps_per_seed": updates * s.algo.steps_per_update,
-            "key": key, "learning": learning, "frozen": still}
+            "key": key, "learning": learning, "frozen": still, "after": after}
 
 
 def quick_run(out_dir: str) -> str:
@@ -129,17 +149,17 @@ def main(argv=None) -> dict:
         result = compare(args.run_dir, args.updates, args.key)
     print(f"{result['algo']} on {result['env']}, {os.path.basename(result['checkpoint'])}: "
           f"{result['updates']} updates ({result['env_steps_per_seed']:,} env steps per seed) from "
-          f"fresh envs, learning and frozen")
-    print(f"{'seed':>4}{'':>3}{'episodes':>10}{'success':>9}{'return':>9}"
-          f"{'':>5}{'episodes':>10}{'success':>9}{'return':>9}   policy moved")
+          f"fresh envs: learning (L), frozen (F), frozen at the learning play's end (A)")
+    head = f"{'episodes':>10}{'success':>9}{'return':>9}"
+    print(f"{'seed':>4}{'':>3}{head}{'':>5}{head}{'':>5}{head}   policy moved")
     for i in range(len(result["learning"]["episodes_per_seed"])):
         cells = []
-        for part in ("learning", "frozen"):
+        for part in ("learning", "frozen", "after"):
             r = result[part]
             rate, ret = r["success_rate_per_seed"][i], r["return_per_seed"][i]
             cells.append(f"{r['episodes_per_seed'][i]:>10}{'-' if rate is None else rate:>9}"
                          f"{'-' if ret is None else ret:>9}")
-        print(f"{i:>4}{'L':>3}{cells[0]}{'F':>5}{cells[1]}   "
+        print(f"{i:>4}{'L':>3}{cells[0]}{'F':>5}{cells[1]}{'A':>5}{cells[2]}   "
               f"{result['learning']['policy_change_per_seed'][i]:.3g}")
     write_json(args.json, result)
     return result

@@ -264,16 +264,34 @@ def test_learning_on_off_quick(tmp_path):
           {"lr": 1e-3, "actor_lr": 3e-4, "critic_lr": 1e-3, "gamma": 0.99, "tau": 0.005}.items()}
     assert {k: float(v) for k, v in learning_on_off.frozen(hp).items()} == approx(
         {"lr": 0.0, "actor_lr": 0.0, "critic_lr": 0.0, "gamma": 0.99, "tau": 0.005})
+    # The third play's start: the end's params and counters, the start's keys, fresh envs.
+    import jax
+    from flax import struct
+
+    @struct.dataclass
+    class S:
+        params: jax.Array
+        key: jax.Array
+        env: jax.Array
+
+    start = S(jnp.zeros(2), jax.random.key(1), jnp.ones(2))
+    end = S(jnp.ones(2), jax.random.key(2), 2 * jnp.ones(2))
+    again = learning_on_off.restart(end, start, 3 * jnp.ones(2))
+    assert again.params.tolist() == [1.0, 1.0] and again.env.tolist() == [3.0, 3.0]
+    assert (jax.random.key_data(again.key) == jax.random.key_data(start.key)).all()
     out = tmp_path / "on_off.json"
     result = learning_on_off.main(["--quick", "--json", str(out)])
     assert out.exists() and (result["algo"], result["env"]) == ("a3c", "CartPole-v1")
     # 64 rounds of 4 actors x 2 envs x A3C's default t_max of 5 steps.
     assert result["updates"] == 64 and result["env_steps_per_seed"] == 64 * 4 * 2 * 5
-    learning, still = result["learning"], result["frozen"]
-    # Learning moves every seed's policy; at rate 0 not one parameter moves.
+    learning, still, after = result["learning"], result["frozen"], result["after"]
+    # Learning moves every seed's policy; at rate 0 not one parameter moves, from the
+    # checkpoint's params or from the learning play's last ones.
     assert all(m > 0 for m in learning["policy_change_per_seed"])
-    assert still["policy_change_per_seed"] == [0.0, 0.0]
-    for part in (learning, still):
+    assert still["policy_change_per_seed"] == after["policy_change_per_seed"] == [0.0, 0.0]
+    # The third play starts from other params on the same envs and keys: other episodes.
+    assert after["return_per_seed"] != still["return_per_seed"]
+    for part in (learning, still, after):
         assert len(part["episodes_per_seed"]) == 2 and all(e > 0 for e in part["episodes_per_seed"])
         assert all(0.0 <= r <= 1.0 for r in part["success_rate_per_seed"])
         # CartPole pays 1 a step: a finished episode's mean return is at least 8 steps' worth.
