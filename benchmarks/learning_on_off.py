@@ -77,7 +77,7 @@ def restart(end, start, fresh_env):
     return jax.tree.map(pick, end, start).replace(env=fresh_env)
 
 
-def summarise(counts, moved, _states=None) -> dict:
+def summarise(counts, moved) -> dict:
     import numpy as np
 
     counts = {k: np.asarray(v, np.float64) for k, v in counts.items()}
@@ -101,11 +101,13 @@ def compare(run_dir: str, updates: int, key: int, prog: str = "learning_on_off.p
                          "replays JAX envs only")
     states = loaded.states.replace(env=loaded.fresh.env)
     play = make_play(s.algo, updates)
-    *learnt, end = play(states)
-    learning = summarise(*learnt)
-    still = summarise(*play(states.replace(hp=frozen(states.hp))))
-    after = restart(end, states, loaded.fresh.env)
-    after = summarise(*play(after.replace(hp=frozen(after.hp))))
+    counts, moved, end = play(states)
+    learning = summarise(counts, moved)
+    counts, moved, _ = play(states.replace(hp=frozen(states.hp)))
+    still = summarise(counts, moved)
+    again = restart(end, states, loaded.fresh.env)
+    counts, moved, _ = play(again.replace(hp=frozen(again.hp)))
+    after = summarise(counts, moved)
     for part in (still, after):
         if any(m != 0.0 for m in part["policy_change_per_seed"]):
             raise SystemExit(f"{prog}: error: the policy params moved with every learning rate "
