@@ -65,16 +65,16 @@ def make_play(algo, updates: int):
     return jax.jit(jax.vmap(one))
 
 
-def restart(end, start, fresh_env):
-    """`end` (a play's last states: its params, optimiser, counters) on the fresh envs and with
-    the PRNG keys of `start`, so that another play meets the same episodes."""
+def restart(end, start):
+    """`end` (a play's last states: its params, optimiser, counters) on the envs and with the
+    PRNG keys of `start`, so that another play from it meets the same episodes."""
     import jax
 
     def pick(e, s):
         is_key = hasattr(e, "dtype") and jax.dtypes.issubdtype(e.dtype, jax.dtypes.prng_key)
         return s if is_key else e
 
-    return jax.tree.map(pick, end, start).replace(env=fresh_env)
+    return jax.tree.map(pick, end, start).replace(env=start.env)
 
 
 def summarise(counts, moved) -> dict:
@@ -105,7 +105,7 @@ def compare(run_dir: str, updates: int, key: int, prog: str = "learning_on_off.p
     learning = summarise(counts, moved)
     counts, moved, _ = play(states.replace(hp=frozen(states.hp)))
     still = summarise(counts, moved)
-    again = restart(end, states, loaded.fresh.env)
+    again = restart(end, states)
     counts, moved, _ = play(again.replace(hp=frozen(again.hp)))
     after = summarise(counts, moved)
     for part in (still, after):

@@ -264,7 +264,7 @@ def test_learning_on_off_quick(tmp_path):
           {"lr": 1e-3, "actor_lr": 3e-4, "critic_lr": 1e-3, "gamma": 0.99, "tau": 0.005}.items()}
     assert {k: float(v) for k, v in learning_on_off.frozen(hp).items()} == approx(
         {"lr": 0.0, "actor_lr": 0.0, "critic_lr": 0.0, "gamma": 0.99, "tau": 0.005})
-    # The third play's start: the end's params and counters, the start's keys, fresh envs.
+    # The third play's start: the end's params and counters, the start's keys and envs.
     import jax
     from flax import struct
 
@@ -276,8 +276,8 @@ def test_learning_on_off_quick(tmp_path):
 
     start = S(jnp.zeros(2), jax.random.key(1), jnp.ones(2))
     end = S(jnp.ones(2), jax.random.key(2), 2 * jnp.ones(2))
-    again = learning_on_off.restart(end, start, 3 * jnp.ones(2))
-    assert again.params.tolist() == [1.0, 1.0] and again.env.tolist() == [3.0, 3.0]
+    again = learning_on_off.restart(end, start)
+    assert again.params.tolist() == [1.0, 1.0] and again.env.tolist() == [1.0, 1.0]
     assert (jax.random.key_data(again.key) == jax.random.key_data(start.key)).all()
     out = tmp_path / "on_off.json"
     result = learning_on_off.main(["--quick", "--json", str(out)])
