@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
@@ -93,6 +94,8 @@ def summarise(counts, moved) -> dict:
 
 
 def compare(run_dir: str, updates: int, key: int, prog: str = "learning_on_off.py") -> dict:
+    import jax
+
     # Fresh envs (and, for the structure, a fresh init) from a key of their own.
     loaded = load_run(run_dir, prog, init_key=key)
     run, s = loaded.run, loaded.setup
@@ -101,12 +104,22 @@ def compare(run_dir: str, updates: int, key: int, prog: str = "learning_on_off.p
                          "replays JAX envs only")
     states = loaded.states.replace(env=loaded.fresh.env)
     play = make_play(s.algo, updates)
-    counts, moved, end = play(states)
+    begun = time.time()
+
+    def timed(name, start):
+        # Each play is one call of minutes on a lander; say where the script is (stderr).
+        print(f"{prog}: {name} play, {updates} updates per seed ...", end="", file=sys.stderr,
+              flush=True)
+        out = jax.block_until_ready(play(start))
+        print(f" done ({time.time() - begun:.0f} s)", file=sys.stderr, flush=True)
+        return out
+
+    counts, moved, end = timed("learning", states)
     learning = summarise(counts, moved)
-    counts, moved, _ = play(states.replace(hp=frozen(states.hp)))
+    counts, moved, _ = timed("frozen", states.replace(hp=frozen(states.hp)))
     still = summarise(counts, moved)
     again = restart(end, states)
-    counts, moved, _ = play(again.replace(hp=frozen(again.hp)))
+    counts, moved, _ = timed("after", again.replace(hp=frozen(again.hp)))
     after = summarise(counts, moved)
     for part in (still, after):
         if any(m != 0.0 for m in part["policy_change_per_seed"]):
