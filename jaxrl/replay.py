@@ -38,11 +38,16 @@ def add(state: ReplayState, items) -> ReplayState:
     batch = jax.tree.leaves(items)[0].shape[0]
     if batch > capacity:
         raise ValueError(f"cannot add {batch} items to a buffer of capacity {capacity}")
-    idx = (state.pos + jnp.arange(batch)) % capacity
+    idx = added_slots(state, batch)
     data = jax.tree.map(lambda buf, x: buf.at[idx].set(x), state.data, items)
     return ReplayState(
         data, (state.pos + batch) % capacity, jnp.minimum(state.size + batch, capacity)
     )
+
+
+def added_slots(state: ReplayState, batch: int):
+    """[batch] the slots the next `add` of `batch` items writes (the oldest ones once full)."""
+    return (state.pos + jnp.arange(batch)) % state.capacity
 
 
 def sample(state: ReplayState, key, batch_size: int):
@@ -50,6 +55,23 @@ def sample(state: ReplayState, key, batch_size: int):
     idx = jax.random.randint(key, (batch_size,), 0, jnp.maximum(state.size, 1))
     # The filled slots are 0..size-1 until the buffer wraps, then all of them.
     return jax.tree.map(lambda buf: buf[idx], state.data)
+
+
+def sample_prioritized(state: ReplayState, priorities, key, batch_size: int, alpha):
+    """Proportional prioritized sampling (Schaul et al. 2016), stratified as theirs: slot i of
+    the filled ones with P(i) = p_i^alpha / sum_k p_k^alpha, one draw from each of `batch_size`
+    equal slices of the total mass. An inverse-CDF lookup (a cumulative sum and a binary
+    search) instead of their sum tree: O(capacity) a minibatch, and fixed shapes.
+    Returns ([B] slots, [B] their probabilities)."""
+    filled = jnp.arange(state.capacity) < state.size
+    mass = jnp.where(filled, priorities.astype(jnp.float32) ** alpha, 0.0)
+    cdf = jnp.cumsum(mass)
+    total = cdf[-1]
+    u = (jnp.arange(batch_size) + jax.random.uniform(key, (batch_size,))) / batch_size * total
+    # The first slot whose cumulative mass exceeds u; a slot of mass 0 is never it.
+    idx = jnp.searchsorted(cdf, u, side="right")
+    idx = jnp.minimum(idx, jnp.maximum(state.size - 1, 0)).astype(jnp.int32)
+    return idx, mass[idx] / jnp.maximum(total, 1e-30)
 
 
 def sequence_indices(state: ReplayState, key, batch_size: int, length: int, stride: int):

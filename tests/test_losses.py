@@ -1,5 +1,7 @@
 """Losses, returns and distributions against numbers computed by hand (jit and no-jit)."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -179,6 +181,45 @@ def test_dqn_loss_with_a_reward_scale_by_hand():
     # their squares.
     assert loss(0.002, "huber") == pytest.approx((0.8 + 0.9) / 2)
     assert loss(0.002, "mse") == pytest.approx((0.5 * 1.3**2 + 0.5 * 1.4**2) / 2)
+
+
+def test_dqn_loss_weighs_each_item_by_its_importance_weight_by_hand():
+    from jaxrl.agents.dqn import dqn_loss
+
+    table = jnp.array([[0.0, 1.0], [2.0, 4.0]])
+    s0, s1 = jnp.array([1.0, 0.0]), jnp.array([0.0, 1.0])
+    batch = {"obs": jnp.stack([s0, s0]), "next_obs": jnp.stack([s1, s1]),
+             "action": jnp.array([1, 1]), "reward": jnp.array([2.0, -1.0]),
+             "discount": jnp.array([0.5, 0.0]), "weight": jnp.array([1.0, 0.25])}
+    loss, aux = dqn_loss(_TableQ, table, table, batch, False, "huber")
+    # Targets 2 + 0.5*4 = 4 and -1; errors 3 and -2 (Huber 2.5 and 1.5), weighted 1 and 1/4.
+    assert float(loss) == pytest.approx((2.5 + 0.25 * 1.5) / 2)
+    np.testing.assert_allclose(aux["td_abs"], [3.0, 2.0])  # the new priorities, unweighted
+
+
+def test_dqn_prioritized_replay_keeps_a_priority_per_filled_slot():
+    """After some updates: every filled slot has a priority (a replayed one |TD error| + 1e-6,
+    a new one the largest yet), the empty ones 0; the largest yet is at least the initial 1;
+    the importance-sampling exponent rises linearly from priority_beta to 1."""
+    import envs
+    from jaxrl.agents import dqn
+
+    env, env_params = envs.make("CartPole-v1")
+    updates = 40
+    cfg = dqn.DQNConfig(num_envs=4, buffer_size=256, learning_starts=32, batch_size=16,
+                        gradient_steps=2, hidden=(16, 16), prioritized=True, priority_beta=0.5)
+    algo = dqn.make(env, env_params, cfg, total_steps=updates * 4)
+    state, metrics = jax.jit(lambda s: jax.lax.scan(lambda s, _: algo.update(s), s, None,
+                                                    updates))(algo.init(jax.random.key(0)))
+    p, size = np.asarray(state.priorities.p), int(state.buffer.size)
+    assert size == 160 and (p[:size] > 0).all() and (p[size:] == 0).all()
+    assert float(state.priorities.max) >= 1.0 and p.max() <= float(state.priorities.max)
+    # Replayed slots got their TD errors: not all priorities are still the entry value.
+    assert len(np.unique(p[:size])) > 10
+    np.testing.assert_allclose(metrics["priority_beta"],
+                               0.5 + 0.5 * np.arange(updates) / updates, rtol=1e-5)
+    with pytest.raises(ValueError, match="one-step targets"):
+        dqn.make(env, env_params, dataclasses.replace(cfg, n_step=3), total_steps=160)
 
 
 def test_the_layer_norm_q_net_normalises_each_hidden_layer():

@@ -1,6 +1,6 @@
 """What the agents share: configs whose float fields are hyper-parameter leaves, the Algorithm
 record every agent returns, optimizers with a traced learning rate, replay minibatches (one-step
-or n-step), and the actor-critic pair."""
+or n-step, uniform or by priority), and the actor-critic pair."""
 
 from __future__ import annotations
 
@@ -125,6 +125,17 @@ def replay_batch(buffer, key, batch_size: int, n_step: int, num_envs: int, gamma
                                                    if k != "next_obs"})
     next_obs = jax.tree.map(lambda x: x[idx[jnp.arange(batch_size), last]], data["next_obs"])
     return {**batch, "reward": ret, "discount": discount, "next_obs": next_obs}
+
+
+def prioritized_batch(buffer, priorities, key, batch_size: int, gamma, alpha, beta) -> dict:
+    """A one-step minibatch drawn by priority (`replay.sample_prioritized`), with "idx" (the
+    slots, for the priorities' update) and "weight", the importance-sampling correction
+    (N P(i))^-beta scaled so that the batch's largest is 1 (Schaul et al. 2016)."""
+    idx, prob = replay.sample_prioritized(buffer, priorities, key, batch_size, alpha)
+    batch = jax.tree.map(lambda buf: buf[idx], buffer.data)
+    weight = (jnp.maximum(buffer.size, 1) * jnp.maximum(prob, 1e-30)) ** -beta
+    return {**batch, "discount": gamma * (1.0 - batch["terminated"]), "idx": idx,
+            "weight": weight / jnp.max(weight)}
 
 
 def obs_norm_init(obs_shape) -> dict:

@@ -10,6 +10,11 @@ one env first (stopping where its episode ended). With `explore_mu` > 0 the expl
 temporally extended (Dabney et al. 2021, "ez-greedy"): an exploratory action is held for a
 heavy-tailed number of steps, so that runs of one action that plain epsilon-greedy almost never
 makes (a lander left alone for the 25 steps it needs to fall asleep) reach the buffer.
+With `prioritized` the minibatches are drawn by TD error (Schaul et al. 2016, proportional):
+a new transition enters at the largest priority yet, a replayed one gets |TD error| + 1e-6,
+and the loss weighs each item by the importance-sampling correction, its exponent annealed
+from `priority_beta` to 1 over the run. The G minibatches of an update are drawn before its G
+TD steps (as the uniform ones are), so a priority is read up to G - 1 steps stale.
 Deviations from the paper: Adam, not RMSProp; the replay buffer and all envs live on the device;
 ez-greedy's durations are a discrete Pareto with the zeta distribution's tail (`explore_duration`).
 """
@@ -31,6 +36,7 @@ from jaxrl.agents.common import (
     learning_rate,
     make_optimizer,
     num_updates_for,
+    prioritized_batch,
     replay_batch,
     replay_plan,
 )
@@ -53,6 +59,14 @@ class DQNConfig:
     layer_norm: bool = field(False, "LayerNorm before each hidden activation of the MLP (Gallici "
                                     "et al. 2024: keeps the TD targets from diverging)")
     loss: str = field("huber", "TD loss: huber or mse")
+    prioritized: bool = field(False, "prioritized replay (Schaul et al. 2016, proportional): "
+                                     "minibatches drawn by TD error, one-step targets only")
+    # Static (not hyper-parameter leaves), so that a run without prioritized replay keeps the
+    # training state, and the checkpoints, it had before these fields.
+    priority_alpha: float = field(0.6, "prioritized replay: P(i) ~ priority^alpha (0 = uniform)",
+                                  static=True)
+    priority_beta: float = field(0.4, "prioritized replay: importance-sampling exponent at the "
+                                      "start, annealed linearly to 1 over the run", static=True)
     exploration_steps: int = field(0, "env steps (per seed) of epsilon decay; 0 = use the fraction")
     lr: float = field(1e-3, "learning rate")
     anneal_lr: bool = field(False, "decay the learning rate linearly to 0 over the run's updates")
@@ -91,6 +105,18 @@ class Explore:
 
 
 @struct.dataclass
+class Priorities:
+    """Prioritized replay's state: a priority per buffer slot and the largest one yet (what a
+    new transition enters at)."""
+
+    p: jax.Array  # [capacity] float32 (0 for an empty slot)
+    max: jax.Array  # float32, starts at 1
+
+
+PRIORITY_EPS = 1e-6  # added to |TD error|, so that no replayed transition is never drawn again
+
+
+@struct.dataclass
 class DQNState:
     params: dict
     target_params: dict
@@ -101,6 +127,7 @@ class DQNState:
     hp: dict
     updates: jax.Array
     explore: Explore | None  # None with explore_mu = 0 (plain epsilon-greedy keeps no state)
+    priorities: Priorities | None = None  # None without prioritized replay
 
 
 MAX_EXPLORE_STEPS = 10_000  # the cap on one repeated exploratory action (Dabney et al.'s)
@@ -188,9 +215,12 @@ def dqn_loss(q_net, params, target_params, batch, double: bool, kind: str,
         target = losses.q_learning_target(reward, discount, q_t)
     err = losses.td_error(q_tm1, batch["action"], target)
     per_item = losses.huber(err) if kind == "huber" else 0.5 * err**2
+    if "weight" in batch:  # prioritized replay's importance-sampling correction
+        per_item = per_item * batch["weight"]
     # A batch env's reset steps (Atari) are stored with mask 0: they weigh nothing.
     loss = losses.masked_mean(per_item, batch.get("mask"))
-    return loss, {"loss": loss, "q_mean": jnp.mean(q_tm1)}
+    return loss, {"loss": loss, "q_mean": jnp.mean(q_tm1),
+                  "td_abs": jax.lax.stop_gradient(jnp.abs(err))}
 
 
 def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | None = None
@@ -202,6 +232,9 @@ def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | No
         raise ValueError(f"unknown loss {config.loss!r}; choose huber or mse")
     if config.batch_size > config.buffer_size or config.num_envs > config.buffer_size:
         raise ValueError("buffer_size must be at least batch_size and num_envs")
+    if config.prioritized and config.n_step != 1:
+        raise ValueError("prioritized replay takes one-step targets (n_step 1), "
+                         f"got n_step {config.n_step}")
     if config.explore_mu != 0 and not config.explore_mu > 1:
         raise ValueError(f"explore_mu must be 0 (off) or above 1, got {config.explore_mu}")
     image = len(vec_env.obs_shape) == 3  # [C, H, W] frames: the Nature CNN
@@ -244,9 +277,11 @@ def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | No
                                          done=plan.store_done)
         no_option = jnp.zeros(obs.shape[0], jnp.int32)
         explore = Explore(no_option, no_option) if config.explore_mu else None
+        priorities = (Priorities(jnp.zeros(plan.capacity, jnp.float32), jnp.float32(1.0))
+                      if config.prioritized else None)
         return DQNState(params, params, tx(hp).init(params),
                         replay.init(example, plan.capacity), EnvCarry(env_state, obs), key,
-                        hp, jnp.int32(0), explore)
+                        hp, jnp.int32(0), explore, priorities)
 
     def learn(carry, xs):
         params, opt_state, target_params, hp = carry
@@ -278,33 +313,54 @@ def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | No
             explore = explore.replace(
                 steps_left=jnp.where(traj.episode_done[0], 0, explore.steps_left))
         items = replay.transitions(traj, masked, done=plan.store_done)
+        prios = state.priorities
+        if prios is not None:  # new transitions enter at the largest priority yet
+            prios = prios.replace(p=prios.p.at[replay.added_slots(
+                state.buffer, config.num_envs)].set(prios.max))
         state = state.replace(buffer=replay.add(state.buffer, items), env=env_carry, key=key,
                               explore=explore)
+        # Prioritized replay's importance-sampling exponent, annealed to 1 over the run.
+        beta = (None if prios is None else config.priority_beta
+                + (1.0 - config.priority_beta)
+                * jnp.minimum(state.updates / float(num_updates or 1), 1.0))
+
+        def draw(buffer, p, k):
+            if prios is None:
+                return replay_batch(buffer, k, config.batch_size, config.n_step,
+                                    config.num_envs, state.hp["gamma"])
+            return prioritized_batch(buffer, p.p, k, config.batch_size, state.hp["gamma"],
+                                     config.priority_alpha, beta)
 
         # The minibatches are drawn first; only the learner's leaves go through the cond and
         # the scan.
         def train(operands):
-            params, opt_state, buffer = operands
+            params, opt_state, buffer, p = operands
             keys = jax.random.split(k_learn, config.gradient_steps)
-            batches = jax.vmap(lambda k: replay_batch(
-                buffer, k, config.batch_size, config.n_step, config.num_envs,
-                state.hp["gamma"]))(keys)
+            batches = jax.vmap(lambda k: draw(buffer, p, k))(keys)
             q_t = target_q_values(state.target_params, batches["next_obs"])
             hp = {**state.hp, "lr": lr}
             (params, opt_state, _, _), metrics = jax.lax.scan(
                 learn, (params, opt_state, state.target_params, hp), (batches, q_t),
                 unroll=config.unroll_gradient_steps)
-            return (params, opt_state), jax.tree.map(jnp.mean, metrics)
+            td_abs = metrics.pop("td_abs")  # [G, B]
+            if p is not None:  # the replayed transitions' new priorities
+                new = td_abs + PRIORITY_EPS
+                p = Priorities(p.p.at[batches["idx"].reshape(-1)].set(new.reshape(-1)),
+                               jnp.maximum(p.max, jnp.max(new)))
+            return (params, opt_state, p), jax.tree.map(jnp.mean, metrics)
 
         def skip(operands):
-            params, opt_state, _ = operands
-            return (params, opt_state), {"loss": jnp.float32(0.0), "q_mean": jnp.float32(0.0)}
+            params, opt_state, _, p = operands
+            return (params, opt_state, p), {"loss": jnp.float32(0.0),
+                                            "q_mean": jnp.float32(0.0)}
 
         lr = learning_rate(state.hp["lr"], state.updates, num_updates, config.anneal_lr)
         ready = state.buffer.size >= plan.learning_starts
-        (params, opt_state), metrics = jax.lax.cond(
-            ready, train, skip, (state.params, state.opt_state, state.buffer))
-        state = state.replace(params=params, opt_state=opt_state)
+        (params, opt_state, prios), metrics = jax.lax.cond(
+            ready, train, skip, (state.params, state.opt_state, state.buffer, prios))
+        state = state.replace(params=params, opt_state=opt_state, priorities=prios)
+        if beta is not None:
+            metrics = {**metrics, "priority_beta": beta}
         updates = state.updates + 1
         # tau < 1: Polyak every update; tau = 1: a hard copy every target_update_period updates.
         copy_now = (state.hp["tau"] < 1.0) | (updates % config.target_update_period == 0)
