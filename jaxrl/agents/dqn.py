@@ -322,7 +322,8 @@ def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | No
         # Prioritized replay's importance-sampling exponent, annealed to 1 over the run.
         beta = (None if prios is None else config.priority_beta
                 + (1.0 - config.priority_beta)
-                * jnp.minimum(state.updates / float(num_updates or 1), 1.0))
+                * jnp.minimum(state.updates / float(num_updates or budget / config.num_envs),
+                              1.0))
 
         def draw(buffer, p, k):
             if prios is None:
