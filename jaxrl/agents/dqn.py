@@ -113,7 +113,7 @@ class Priorities:
     max: jax.Array  # float32, starts at 1
 
 
-PRIORITY_EPS = 1e-6  # added to |TD error|, so that no replayed transition is never drawn again
+PRIORITY_EPS = 1e-6  # added to |TD error|: a transition replayed at error 0 can be drawn again
 
 
 @struct.dataclass
