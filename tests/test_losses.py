@@ -220,6 +220,9 @@ def test_dqn_prioritized_replay_keeps_a_priority_per_filled_slot():
                                0.5 + 0.5 * np.arange(updates) / updates, rtol=1e-5)
     with pytest.raises(ValueError, match="one-step targets"):
         dqn.make(env, env_params, dataclasses.replace(cfg, n_step=3), total_steps=160)
+    # Without the flag its exponents would do nothing: refused, not ignored.
+    with pytest.raises(ValueError, match="add --prioritized"):
+        dqn.make(env, env_params, dataclasses.replace(cfg, prioritized=False), total_steps=160)
 
 
 def test_the_layer_norm_q_net_normalises_each_hidden_layer():

@@ -232,6 +232,11 @@ def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | No
         raise ValueError(f"unknown loss {config.loss!r}; choose huber or mse")
     if config.batch_size > config.buffer_size or config.num_envs > config.buffer_size:
         raise ValueError("buffer_size must be at least batch_size and num_envs")
+    defaults = DQNConfig()
+    if not config.prioritized and (config.priority_alpha, config.priority_beta) != (
+            defaults.priority_alpha, defaults.priority_beta):
+        raise ValueError("priority_alpha and priority_beta apply to prioritized replay: "
+                         "add --prioritized")
     if config.prioritized and config.n_step != 1:
         raise ValueError("prioritized replay takes one-step targets (n_step 1), "
                          f"got n_step {config.n_step}")
