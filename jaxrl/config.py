@@ -71,22 +71,27 @@ PRESETS: dict[tuple[str, str], dict[str, Any]] = {
     # seeds, where one env step of the full solver costs a few milliseconds whatever the batch:
     # on-policy agents take many envs per seed, so that each sequential step carries a large
     # batch. Starting points, not tuned values: benchmarks/RESULTS.md records what they reached.
-    # A2C: GAE(0.95) over 16-step rollouts of 64 envs, standardised advantages, lr 4e-4 decayed
-    # to 0. CPU, 5M steps: at lr 1e-3 (constant or decayed), 4 of 4 seeds peaked at a training
-    # return of 150-166 by ~2M steps and ended at -97 to -142; at 4e-4 decayed, 2 of 2 ended at
-    # 169 and 175 (benchmarks/RESULTS.md).
-    ("a2c", "LunarLander-v3"): {"total_steps": 5_000_000, "num_envs": 64, "rollout_len": 16,
-                                "gae_lambda": 0.95, "normalize_advantages": True, "lr": 4e-4,
+    # A2C: GAE(0.95) over 8-step rollouts of 256 envs, standardised advantages, lr 1e-3 decayed
+    # to 0 over 10M steps. H200, 8 seeds, 5 minutes: greedy median 90.0, sampled 145.4, 4 of 8
+    # seeds' training average at 200; at lr 4e-4, 35.4 and 22.2; the old preset (64 envs x 16
+    # steps, 4e-4, H100) -44.1 and 83.2 (benchmarks/RESULTS.md, stop 41). CPU, the old preset at
+    # 5M: at lr 1e-3, 4 of 4 seeds peaked at 150-166 by ~2M steps and fell to -97 to -142.
+    ("a2c", "LunarLander-v3"): {"total_steps": 10_000_000, "num_envs": 256, "rollout_len": 8,
+                                "gae_lambda": 0.95, "normalize_advantages": True, "lr": 1e-3,
                                 "anneal_lr": True, "ent_coef": 0.01},
     # A3C: 16 actor-learners of 4 envs, each pushing a 16-step GAE gradient into shared Adam.
     # CPU, 2 seeds: it peaks at 98-148 by 0.7M steps and falls back; decaying the rate
-    # (anneal_lr, from 5e-4 down to 5e-5) did not keep it up (benchmarks/RESULTS.md).
+    # (anneal_lr, from 5e-4 down to 5e-5) did not keep it up (benchmarks/RESULTS.md). H200, 8
+    # seeds, 5 minutes: greedy median 4.4 at 16 envs per actor, -67.2 here (H100; stops 40, 41).
     ("a3c", "LunarLander-v3"): {"total_steps": 5_000_000, "num_actors": 16, "envs_per_actor": 4,
                                 "t_max": 16, "gae_lambda": 0.95, "normalize_advantages": True,
                                 "optimizer": "adam", "lr": 5e-4},
-    # REINFORCE: 500-step windows of 64 envs (a landing takes 200-400 steps), a value baseline.
-    ("reinforce", "LunarLander-v3"): {"total_steps": 5_000_000, "num_envs": 64,
-                                      "rollout_len": 500, "lr": 3e-3, "ent_coef": 0.0},
+    # REINFORCE: 500-step windows of 256 envs (a landing takes 200-400 steps), a value baseline,
+    # lr 1e-2. H200, 8 seeds, 5 minutes with compile: greedy median 226.5 (13.3M steps) and, 8
+    # other seeds in a sweep, 235.2; at lr 3e-3 -45.8. 64 envs at 3e-3 (CPU, 5M): sampled 73-103
+    # and, at 1e-2 and 8 envs, a collapse (benchmarks/RESULTS.md, stops 38 and 41).
+    ("reinforce", "LunarLander-v3"): {"total_steps": 12_000_000, "num_envs": 256,
+                                      "rollout_len": 500, "lr": 1e-2, "ent_coef": 0.0},
     # rl-zoo's DDPG settings (noise 0.1, 400x300 nets, 10k warm-up, 300k steps) with 16 envs and
     # 8 steps of batch 256 per update (0.5 gradient steps per env step).
     ("ddpg", "LunarLanderContinuous-v3"): {"total_steps": 300_000, "num_envs": 16,
@@ -115,6 +120,9 @@ for _algo, _lunar, _mars, _steps in (
         ("ddpg", "LunarLanderContinuous-v3", "MarsLanderContinuous-v0", 1_000_000)):
     PRESETS[(_algo, _mars)] = {**PRESETS[(_algo, _lunar)], "total_steps": _steps}
 PRESETS[("dqn", "MarsLander-v0")].update(eps_end=0.02, exploration_fraction=0.1)
+# Mars A2C keeps the settings it was measured at (CPU, 10M: 0 and 1 of 32 landed), LunarLander's
+# before stop 41's wider batch, which has not run on the Mars lander.
+PRESETS[("a2c", "MarsLander-v0")].update(num_envs=64, rollout_len=16, lr=4e-4)
 # LayerNorm in the Q-network and the sleep timer in the observation (an env param: the landing
 # rule's 0.5 s at rest, which the spec's 8 numbers hide). CPU, 1M steps, 2 seeds, 50 greedy
 # episodes: landed 39 and 41 (gamma 0.99), against 21 and 30 without either (gamma 0.98) and
