@@ -225,6 +225,47 @@ def test_dqn_prioritized_replay_keeps_a_priority_per_filled_slot():
         dqn.make(env, env_params, dataclasses.replace(cfg, prioritized=False), total_steps=160)
 
 
+def test_prioritized_replay_never_draws_a_reset_step():
+    """A batch env's reset steps (mask 0, as Atari's) enter at priority 0 and so are never
+    drawn; the other filled slots keep priorities > 0. Env 0 of this CartPole batch env marks
+    every step a reset step."""
+    import envs
+    from jaxrl import replay
+    from jaxrl.agents import dqn
+    from jaxrl.rollout import VecEnv
+
+    env, env_params = envs.make("CartPole-v1")
+
+    class EnvZeroResets(VecEnv):
+        is_batch_env = True
+
+        def __init__(self):
+            super().__init__(env, env_params, 4)
+            self.masks_steps = True
+
+        def step(self, key, state, action):
+            obs, state, reward, term, trunc, info = super().step(key, state, action)
+            return obs, state, reward, term, trunc, {**info, "valid": jnp.arange(4) > 0}
+
+    updates = 40
+    cfg = dqn.DQNConfig(num_envs=4, buffer_size=256, learning_starts=32, batch_size=16,
+                        gradient_steps=2, hidden=(16, 16), prioritized=True)
+    algo = dqn.make(EnvZeroResets(), env_params, cfg, total_steps=updates * 4)
+    state = jax.jit(lambda s: jax.lax.scan(lambda s, _: algo.update(s), s, None, updates)[0])(
+        algo.init(jax.random.key(0)))
+    mask = np.asarray(state.buffer.data["mask"])
+    p, size = np.asarray(state.priorities.p), int(state.buffer.size)
+    assert size == 160 and mask[:size].sum() == 120  # a quarter of the slots are reset steps
+    assert (p[:size][mask[:size] == 0] == 0).all() and (p[:size][mask[:size] == 1] > 0).all()
+    # And so no draw lands on one, whatever the key.
+    idx, _ = replay.sample_prioritized(state.buffer, state.priorities.p, jax.random.key(1),
+                                       4096, cfg.priority_alpha)
+    assert mask[np.asarray(idx)].min() == 1
+    np.testing.assert_allclose(dqn.replay_priority(jnp.array([2.0, 3.0]),
+                                                      {"mask": jnp.array([1.0, 0.0])}),
+                               [2.0 + dqn.PRIORITY_EPS, 0.0], rtol=1e-7)
+
+
 def test_the_layer_norm_q_net_normalises_each_hidden_layer():
     from jaxrl.agents.dqn import DQNConfig, make_q_net
 

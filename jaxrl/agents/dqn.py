@@ -14,7 +14,8 @@ With `prioritized` the minibatches are drawn by TD error (Schaul et al. 2016, pr
 a new transition enters at the largest priority yet, a replayed one gets |TD error| + 1e-6,
 and the loss weighs each item by the importance-sampling correction, its exponent annealed
 from `priority_beta` to 1 over the run. The G minibatches of an update are drawn before its G
-TD steps (as the uniform ones are), so a priority is read up to G - 1 steps stale.
+TD steps (as the uniform ones are), so a priority is read up to G - 1 steps stale. A batch
+env's reset step (Atari's, stored at mask 0) gets priority 0: it is never drawn.
 Deviations from the paper: Adam, not RMSProp; the replay buffer and all envs live on the device;
 ez-greedy's durations are a discrete Pareto with the zeta distribution's tail (`explore_duration`).
 """
@@ -114,6 +115,19 @@ class Priorities:
 
 
 PRIORITY_EPS = 1e-6  # added to |TD error|: a transition replayed at error 0 can be drawn again
+
+
+def entry_priority(largest, items):
+    """A new transition's priority: the largest yet, or 0 for a batch env's reset step (mask
+    0, which weighs nothing in the loss: drawn, it would fill a batch slot for nothing, and its
+    TD error, never trained down, would keep it drawn)."""
+    return largest * items["mask"] if "mask" in items else largest
+
+
+def replay_priority(td_abs, batch):
+    """A replayed transition's new priority: |TD error| + PRIORITY_EPS, 0 at mask 0."""
+    new = td_abs + PRIORITY_EPS
+    return new * batch["mask"] if "mask" in batch else new
 
 
 @struct.dataclass
@@ -321,7 +335,7 @@ def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | No
         prios = state.priorities
         if prios is not None:  # new transitions enter at the largest priority yet
             prios = prios.replace(p=prios.p.at[replay.added_slots(
-                state.buffer, config.num_envs)].set(prios.max))
+                state.buffer, config.num_envs)].set(entry_priority(prios.max, items)))
         state = state.replace(buffer=replay.add(state.buffer, items), env=env_carry, key=key,
                               explore=explore)
         # Prioritized replay's importance-sampling exponent, annealed to 1 over the run.
@@ -350,7 +364,7 @@ def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | No
                 unroll=config.unroll_gradient_steps)
             td_abs = metrics.pop("td_abs")  # [G, B]
             if p is not None:  # the replayed transitions' new priorities
-                new = td_abs + PRIORITY_EPS
+                new = replay_priority(td_abs, batches)
                 p = Priorities(p.p.at[batches["idx"].reshape(-1)].set(new.reshape(-1)),
                                jnp.maximum(p.max, jnp.max(new)))
             return (params, opt_state, p), jax.tree.map(jnp.mean, metrics)
