@@ -261,9 +261,9 @@ def test_prioritized_replay_never_draws_a_reset_step():
     idx, _ = replay.sample_prioritized(state.buffer, state.priorities.p, jax.random.key(1),
                                        4096, cfg.priority_alpha)
     assert mask[np.asarray(idx)].min() == 1
-    np.testing.assert_allclose(dqn.replay_priority(jnp.array([2.0, 3.0]),
-                                                      {"mask": jnp.array([1.0, 0.0])}),
-                               [2.0 + dqn.PRIORITY_EPS, 0.0], rtol=1e-7)
+    np.testing.assert_array_equal(
+        dqn.masked_priority(jnp.array([2.0, 3.0]), {"mask": jnp.array([1.0, 0.0])}), [2.0, 0.0])
+    assert dqn.masked_priority(2.5, {"reward": jnp.zeros(2)}) == 2.5  # no mask: as written
 
 
 def test_the_layer_norm_q_net_normalises_each_hidden_layer():

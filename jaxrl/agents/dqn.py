@@ -117,17 +117,11 @@ class Priorities:
 PRIORITY_EPS = 1e-6  # added to |TD error|: a transition replayed at error 0 can be drawn again
 
 
-def entry_priority(largest, items):
-    """A new transition's priority: the largest yet, or 0 for a batch env's reset step (mask
-    0, which weighs nothing in the loss: drawn, it would fill a batch slot for nothing, and its
-    TD error, never trained down, would keep it drawn)."""
-    return largest * items["mask"] if "mask" in items else largest
-
-
-def replay_priority(td_abs, batch):
-    """A replayed transition's new priority: |TD error| + PRIORITY_EPS, 0 at mask 0."""
-    new = td_abs + PRIORITY_EPS
-    return new * batch["mask"] if "mask" in batch else new
+def masked_priority(priority, batch):
+    """A priority as written, or 0 where the batch holds a batch env's reset step (mask 0, as
+    Atari's): it weighs nothing in the loss, so drawn it would fill a batch slot for nothing,
+    and its TD error, never trained down, would keep it drawn."""
+    return priority * batch["mask"] if "mask" in batch else priority
 
 
 @struct.dataclass
@@ -335,7 +329,7 @@ def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | No
         prios = state.priorities
         if prios is not None:  # new transitions enter at the largest priority yet
             prios = prios.replace(p=prios.p.at[replay.added_slots(
-                state.buffer, config.num_envs)].set(entry_priority(prios.max, items)))
+                state.buffer, config.num_envs)].set(masked_priority(prios.max, items)))
         state = state.replace(buffer=replay.add(state.buffer, items), env=env_carry, key=key,
                               explore=explore)
         # Prioritized replay's importance-sampling exponent, annealed to 1 over the run.
@@ -364,7 +358,7 @@ def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | No
                 unroll=config.unroll_gradient_steps)
             td_abs = metrics.pop("td_abs")  # [G, B]
             if p is not None:  # the replayed transitions' new priorities
-                new = replay_priority(td_abs, batches)
+                new = masked_priority(td_abs + PRIORITY_EPS, batches)
                 p = Priorities(p.p.at[batches["idx"].reshape(-1)].set(new.reshape(-1)),
                                jnp.maximum(p.max, jnp.max(new)))
             return (params, opt_state, p), jax.tree.map(jnp.mean, metrics)
