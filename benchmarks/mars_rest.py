@@ -146,7 +146,9 @@ def main(argv=None):
     n = args.episodes
     play = player(s, params, n, args.steps, gamma)
     k_reset, k_first, k_next = jax.random.split(jax.random.key(args.key), 3)
-    obs, st = jax.vmap(s.env.reset, in_axes=(0, None))(jax.random.split(k_reset, n), s.env_params)
+    # Jitted: the lander's reset run op by op costs more than compiling it (~2x, CPU).
+    reset = jax.jit(jax.vmap(s.env.reset, in_axes=(0, None)))
+    obs, st = reset(jax.random.split(k_reset, n), s.env_params)
     obs, st, done, *_ = play(obs, st, k_first, False)
     obs_np = np.asarray(obs)
     at_rest = (~np.asarray(done) & (obs_np[:, 6] > 0) & (obs_np[:, 7] > 0)
