@@ -391,6 +391,10 @@ def contact_velocity_setup(scene: Scene, bodies: Bodies, manifolds: Manifold, le
     cols = {k: [] for k in ContactPoints._fields}
     for leg in (0, 1):
         b = leg + 1
+        if leg not in legs:  # a TOI solve's other leg: no points
+            for k in cols:
+                cols[k] += [jnp.zeros((2,), jnp.bool_ if k == "active" else F32)] * 2
+            continue
         cs, sn = rot(bodies.a[b])
         cx, cy = bodies.c[b, 0], bodies.c[b, 1]
         for slot in (0, 1):
@@ -405,8 +409,7 @@ def contact_velocity_setup(scene: Scene, bodies: Bodies, manifolds: Manifold, le
             rn = rx * ny - ry * nx
             tx, ty = ny, -nx  # tangent = cross(n, 1)
             rt = rx * ty - ry * tx
-            active = m.active & (leg in legs)
-            cols["active"].append(active)
+            cols["active"].append(m.active)
             cols["nx"].append(jnp.broadcast_to(nx, (2,)))
             cols["ny"].append(jnp.broadcast_to(ny, (2,)))
             cols["rx"].append(rx)
@@ -727,18 +730,16 @@ def integrate_positions(c, a, v, w, h):
 # --------------------------------------------------------------------------------------------
 # One world step
 # --------------------------------------------------------------------------------------------
+def one_leg_manifolds(scene, c, a, terrain: Terrain):
+    """A leg's (pose c, a) candidate segments and its manifolds against them: (2, ...)."""
+    slots = segment_slots(terrain, c[0])
+    return slots, jax.vmap(lambda k: leg_manifold(scene, c, a, terrain, k))(slots)
+
+
 def leg_manifolds(scene, bodies: Bodies, terrain: Terrain):
     """Manifolds of both legs against their two candidate segments: fields shaped (2, 2, ...)."""
-    def one(leg):
-        c, a = bodies.c[leg + 1], bodies.a[leg + 1]
-        slots = segment_slots(terrain, c[0])
-        ms = [leg_manifold(scene, c, a, terrain, slots[s]) for s in (0, 1)]
-        return slots, jax.tree.map(lambda *x: jnp.stack(x), *ms)
-
-    out = [one(leg) for leg in (0, 1)]
-    slots = jnp.stack([o[0] for o in out])
-    manifolds = jax.tree.map(lambda *x: jnp.stack(x), *[o[1] for o in out])
-    return slots, manifolds
+    return jax.vmap(lambda c, a: one_leg_manifolds(scene, c, a, terrain))(bodies.c[1:],
+                                                                          bodies.a[1:])
 
 
 def _match_impulses(old_seg, old_id, old_imp, new_seg, new_id, new_active):
@@ -853,7 +854,8 @@ def world_step(scene: Scene, ph: Physics, terrain: Terrain, force, torque, param
     # 3. TOI-lite.
     if params.toi and contacts:
         bodies, leg_touching, flags, hull_touching, hull_toi = solve_toi(
-            scene, b0, bodies, terrain, leg_touching, flags, hull_touching, params, h, awake)
+            scene, b0, bodies, terrain, leg_touching, flags, hull_touching, params, h, awake,
+            hull_d)
         hull_begin = hull_begin | hull_toi
 
     new = Physics(
@@ -903,13 +905,13 @@ def _time_of_impact(d0, d1):
 
 
 def solve_toi(scene, b0: Bodies, b1: Bodies, terrain, leg_touching, flags, hull_touching, params,
-              h, awake):
+              h, awake, d0h):
+    """`d0h`: the hull's distances to its segments at the start of the step (the collide's)."""
     segments = terrain.x.shape[0] - 1
     n = segments
     dx = (terrain.x[-1] - terrain.x[0]) / n
 
     # Hull: detection only (its contact ends the episode).
-    _, d0h = hull_distance(scene, b0.c[0], b0.a[0], terrain)
     slots_h, d1h = hull_distance(scene, b1.c[0], b1.a[0], terrain)
     hull_event = (jnp.min(d0h) > 0.0) & (jnp.min(d1h) < TOI_TARGET + TOI_TOLERANCE) & awake
     hull_touching = hull_touching | (scatter_touching(slots_h, d1h < TOI_TARGET + TOI_TOLERANCE,
@@ -933,11 +935,12 @@ def solve_toi(scene, b0: Bodies, b1: Bodies, terrain, leg_touching, flags, hull_
         ct = b0.c[b] + alpha * (b1.c[b] - b0.c[b])
         at = b0.a[b] + alpha * (b1.a[b] - b0.a[b])
         one = Bodies(c=c.at[b].set(ct), a=a.at[b].set(at), v=v, w=w)
-        slots, manifolds = leg_manifolds(scene, one, terrain)
-        mask = jnp.zeros((2, 2, 2), jnp.bool_).at[leg].set(True)
-        manifolds = manifolds._replace(active=manifolds.active & mask)
-        slot_touch = jnp.any(manifolds.active[leg], axis=-1)
-        touch = scatter_touching(slots[leg], slot_touch, segments)
+        # This leg's manifolds only; the other leg's slots stay empty (inactive).
+        slots, mine = one_leg_manifolds(scene, ct, at, terrain)
+        manifolds = jax.tree.map(
+            lambda x: jnp.zeros((2,) + x.shape, x.dtype).at[leg].set(x), mine)
+        slot_touch = jnp.any(mine.active, axis=-1)
+        touch = scatter_touching(slots, slot_touch, segments)
         f, _ = flag_events(leg_touching[leg], touch, flags[leg])
         # Is the TOI contact solid? (Box2D restores the sweep when it is not.)
         event = event & jnp.any(slot_touch)
