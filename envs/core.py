@@ -198,25 +198,39 @@ class Env:
         """
         params = self.default_params if params is None else params
         action = jnp.asarray(action)  # a Python number works too
-        if self.step_uses_key(params):
-            key_step, key_reset = jax.random.split(key)
-        else:
-            key_step = key_reset = key
-        obs_st, state_st, reward, terminated, info = self.step_env(key_step, state, action, params)
-        truncated = state_st.time >= params.max_steps_in_episode
+        key_step, key_reset = self._step_keys(key, params)
+        obs_st, state_st, reward, terminated, truncated, info = self._transition(
+            key_step, state, action, params)
         done = jnp.logical_or(terminated, truncated)
         obs, state = reset_where_done(self.reset_env, self.reset_batch_fraction(params), done,
                                       key_reset, obs_st, state_st, params)
-        info = dict(info)
         info["final_obs"] = obs_st
-        return (
-            obs,
-            state,
-            jnp.asarray(reward, jnp.float32),
-            jnp.asarray(terminated, jnp.bool_),
-            jnp.asarray(truncated, jnp.bool_),
-            info,
-        )
+        return obs, state, reward, terminated, truncated, info
+
+    def step_no_reset(
+        self, key: PRNGKey, state: EnvState, action: Array, params: EnvParams | None = None
+    ) -> tuple[Array, EnvState, Array, Array, Array, dict]:
+        """`step` without its auto-reset: the same transition from the same key (reward,
+        terminated, truncated and info equal `step`'s), and where the episode ended, the state
+        it ended in instead of a fresh one. For a caller that plays each env one episode and
+        ignores it after its end (an evaluation), which `step` would pay a reset on every step
+        that it never uses (a quarter of a lander step's program). No `info["final_obs"]`."""
+        params = self.default_params if params is None else params
+        key_step, _ = self._step_keys(key, params)
+        return self._transition(key_step, state, jnp.asarray(action), params)
+
+    def _step_keys(self, key, params):
+        """(step key, reset key) of one `step`: split only where `step_env` draws numbers."""
+        if self.step_uses_key(params):
+            key_step, key_reset = jax.random.split(key)
+            return key_step, key_reset
+        return key, key
+
+    def _transition(self, key, state, action, params):
+        obs, state, reward, terminated, info = self.step_env(key, state, action, params)
+        truncated = state.time >= params.max_steps_in_episode
+        return (obs, state, jnp.asarray(reward, jnp.float32), jnp.asarray(terminated, jnp.bool_),
+                jnp.asarray(truncated, jnp.bool_), dict(info))
 
     # -- helpers -----------------------------------------------------------------------------
     @property

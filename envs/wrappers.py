@@ -34,6 +34,9 @@ class Wrapper(Env):
     def step(self, key, state, action, params=None):
         return self.env.step(key, state, action, params)
 
+    def step_no_reset(self, key, state, action, params=None):
+        return self.env.step_no_reset(key, state, action, params)
+
     def __getattr__(self, name):
         # Reached only for attributes the wrapper lacks: delegate (e.g. `render`, `get_obs`).
         if name == "env":
@@ -61,9 +64,13 @@ class EpisodeStats(Wrapper):
         return obs, EpisodeStatsState(env_state, jnp.float32(0.0), jnp.int32(0))
 
     def step(self, key, state, action, params=None):
-        obs, env_state, reward, terminated, truncated, info = self.env.step(
-            key, state.env_state, action, params
-        )
+        return self._count(state, *self.env.step(key, state.env_state, action, params))
+
+    def step_no_reset(self, key, state, action, params=None):
+        return self._count(state, *self.env.step_no_reset(key, state.env_state, action, params))
+
+    @staticmethod
+    def _count(state, obs, env_state, reward, terminated, truncated, info):
         done = terminated | truncated
         ret = state.episode_return + reward
         length = state.episode_length + 1
@@ -81,8 +88,13 @@ class ClipAction(Wrapper):
     """Clips continuous actions into the action space's bounds before the env sees them."""
 
     def step(self, key, state, action, params=None):
-        params = self.default_params if params is None else params
-        space = self.env.action_space(params)
+        return self.env.step(key, state, self._clip(action, params), params)
+
+    def step_no_reset(self, key, state, action, params=None):
+        return self.env.step_no_reset(key, state, self._clip(action, params), params)
+
+    def _clip(self, action, params):
+        space = self.env.action_space(self.default_params if params is None else params)
         if isinstance(space, Box):
-            action = jnp.clip(action, space.low, space.high)
-        return self.env.step(key, state, action, params)
+            return jnp.clip(action, space.low, space.high)
+        return action

@@ -84,7 +84,8 @@ def _run_episodes(env, env_params, act, policy_params, key, num_episodes, greedy
         action = jax.vmap(act, in_axes=(None, 0, 0, None))(
             policy_params, obs, jax.random.split(k_act, num_episodes), greedy
         )
-        obs, state, reward, term, trunc, _ = jax.vmap(env.step, in_axes=(0, 0, 0, None))(
+        # Without the auto-reset: each env plays one episode and is ignored after its end.
+        obs, state, reward, term, trunc, _ = jax.vmap(env.step_no_reset, in_axes=(0, 0, 0, None))(
             jax.random.split(k_env, num_episodes), state, action, env_params
         )
         ret = ret + jnp.where(alive, reward, 0.0)

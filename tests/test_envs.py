@@ -174,6 +174,37 @@ def test_episode_stats_report_the_finished_episode():
     assert float(state.episode_return) == 0.0 and int(state.episode_length) == 0
 
 
+def test_a_step_without_reset_is_the_steps_transition_and_stays_in_the_ended_episode():
+    """`step_no_reset` (the evaluation's step): the auto-resetting step's reward, flags, info
+    and final observation from the same key, through the wrappers too (the clip, the episode
+    statistics); where the episode ends, its last state instead of a fresh one."""
+    from envs.wrappers import ClipAction
+
+    cases = [(envs.make("Acrobot-v1", torque_noise_max=0.1, max_steps_in_episode=4), 1),
+             (envs.make("Pendulum-v1", max_steps_in_episode=4), jnp.array([5.0])),
+             (envs.make("CartPole-v1", max_steps_in_episode=4), 1)]
+    for (env, params), action in cases:
+        for wrapped in (env, ClipAction(env), EpisodeStats(env)):
+            _, state = wrapped.reset(jax.random.key(0), params)
+            for t in range(4):
+                key = jax.random.key(t + 1)
+                obs, after, *flags, info = wrapped.step_no_reset(key, state, action, params)
+                _, reset, *flags_ref, info_ref = wrapped.step(key, state, action, params)
+                np.testing.assert_array_equal(obs, info_ref.pop("final_obs"))
+                jax.tree.map(np.testing.assert_array_equal, (flags, info), (flags_ref, info_ref))
+                state = after
+            assert bool(flags[2])  # truncated at step 4: `step` began the next episode
+            inner = state.env_state if isinstance(wrapped, EpisodeStats) else state
+            fresh = reset.env_state if isinstance(wrapped, EpisodeStats) else reset
+            assert int(inner.time) == 4 and int(fresh.time) == 0
+    # The clip reaches the env: Pendulum's torque 5 is clipped to 2, as `step` clips it.
+    env, params = envs.make("Pendulum-v1")
+    _, state = env.reset(jax.random.key(0), params)
+    clipped = ClipAction(env).step_no_reset(jax.random.key(1), state, jnp.array([5.0]), params)
+    at_two = env.step_no_reset(jax.random.key(1), state, jnp.array([2.0]), params)
+    jax.tree.map(np.testing.assert_array_equal, clipped, at_two)
+
+
 def test_make_rejects_unknown_ids_and_params_with_the_valid_choices():
     with pytest.raises(ValueError, match="CartPole-v1") as e:
         envs.make("CartPole-v0")

@@ -277,7 +277,8 @@ def leg_manifold(scene: Scene, c, a, terrain: Terrain, k) -> Manifold:
     cs, sn = rot(a)
     hw, hh = scene.leg_half
     # Incident face: the box face most anti-parallel to the segment normal.
-    dots = jnp.stack([nx * (cs * ux - sn * uy) + ny * (sn * ux + cs * uy) for ux, uy in _BOX_NORMALS])
+    dots = jnp.stack([nx * (cs * ux - sn * uy) + ny * (sn * ux + cs * uy)
+                      for ux, uy in _BOX_NORMALS])
     face = jnp.argmin(dots).astype(jnp.int32)
     verts = jnp.asarray([(hw * vx, hh * vy) for vx, vy in _BOX_VERTS], F32)
     l1 = verts[face]
@@ -719,10 +720,12 @@ def joint_solve_position(scene, c, a, limit_state, motor_mass):
 def integrate_positions(c, a, v, w, h):
     """Box2D's clamped position integration."""
     tr2 = h * h * jnp.sum(v * v, axis=1)
-    scale_v = jnp.where(tr2 > MAX_TRANSLATION**2, MAX_TRANSLATION / jnp.sqrt(jnp.maximum(tr2, 1e-30)), 1.0)
+    scale_v = jnp.where(tr2 > MAX_TRANSLATION**2,
+                        MAX_TRANSLATION / jnp.sqrt(jnp.maximum(tr2, 1e-30)), 1.0)
     v = v * scale_v[:, None]
     rot2 = (h * w) ** 2
-    scale_w = jnp.where(rot2 > MAX_ROTATION**2, MAX_ROTATION / jnp.maximum(jnp.abs(h * w), 1e-30), 1.0)
+    scale_w = jnp.where(rot2 > MAX_ROTATION**2,
+                        MAX_ROTATION / jnp.maximum(jnp.abs(h * w), 1e-30), 1.0)
     w = w * scale_w
     return c + h * v, a + h * w, v, w
 
@@ -815,7 +818,8 @@ def world_step(scene: Scene, ph: Physics, terrain: Terrain, force, torque, param
             contact_solve_velocity(scene, V, cps, ni, ti, scene.leg_friction, fence=fence)
         return tuple(V), tuple(ji), tuple(mi), ni, ti
 
-    carry = (tuple(to_list(v, w)), tuple(tuple(joint_impulse[j, q] for q in range(3)) for j in (0, 1)),
+    carry = (tuple(to_list(v, w)),
+             tuple(tuple(joint_impulse[j, q] for q in range(3)) for j in (0, 1)),
              (motor_impulse[0], motor_impulse[1]), to_dict(normal_imp), to_dict(tangent_imp))
     unroll = params.velocity_unroll or (1 if jax.default_backend() == "cpu" else 4)
     V, ji, mi, ni, ti = jax.lax.fori_loop(0, params.velocity_iterations, vel_iter, carry,
@@ -843,7 +847,8 @@ def world_step(scene: Scene, ph: Physics, terrain: Terrain, force, torque, param
         pos_cond, pos_body, (jnp.int32(0), c, a, jnp.bool_(False)))
 
     # Sleep (b2Island::Solve).
-    quiet = (jnp.sum(v * v, axis=1) <= LINEAR_SLEEP_TOLERANCE**2) & (w * w <= ANGULAR_SLEEP_TOLERANCE**2)
+    quiet = ((jnp.sum(v * v, axis=1) <= LINEAR_SLEEP_TOLERANCE**2)
+             & (w * w <= ANGULAR_SLEEP_TOLERANCE**2))
     sleep_time = jnp.where(quiet, ph.sleep_time + h, 0.0)
     awake = ~((jnp.min(sleep_time) >= TIME_TO_SLEEP) & position_solved)
 
