@@ -74,8 +74,10 @@ PRESETS: dict[tuple[str, str], dict[str, Any]] = {
     # A2C: GAE(0.95) over 8-step rollouts of 256 envs, standardised advantages, lr 1e-3 decayed
     # to 0 over 10M steps. H200, 8 seeds, 5 minutes: greedy median 90.0, sampled 145.4, 4 of 8
     # seeds' training average at 200; at lr 4e-4, 35.4 and 22.2; the old preset (64 envs x 16
-    # steps, 4e-4, H100) -44.1 and 83.2 (benchmarks/RESULTS.md, stop 41). CPU, the old preset at
-    # 5M: at lr 1e-3, 4 of 4 seeds peaked at 150-166 by ~2M steps and fell to -97 to -142.
+    # steps, 4e-4, H100) -44.1 and 83.2 (benchmarks/RESULTS.md, stop 41). H100, this preset, all
+    # 10M steps in 258 s: 88.6 and 104.7; 512 envs (17M in 229 s): 25.8 and 69.8, a late fall
+    # (stop 44). CPU, the old preset at 5M: at lr 1e-3, 4 of 4 seeds peaked at 150-166 by ~2M
+    # steps and fell to -97 to -142.
     ("a2c", "LunarLander-v3"): {"total_steps": 10_000_000, "num_envs": 256, "rollout_len": 8,
                                 "gae_lambda": 0.95, "normalize_advantages": True, "lr": 1e-3,
                                 "anneal_lr": True, "ent_coef": 0.01},
