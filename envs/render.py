@@ -62,7 +62,9 @@ class Renderer:
         u = self._gym.unwrapped
         u.state = CLASSIC_STATE[self.env_id](state)
         if self.env_id == "Pendulum-v1" and action is not None:
-            u.last_u = float(np.asarray(action).reshape(-1)[0])
+            # The torque the env applies (it clips, as gymnasium's stores `last_u` clipped).
+            torque = float(self.params.max_torque)
+            u.last_u = float(np.clip(np.asarray(action).reshape(-1)[0], -torque, torque))
         return np.asarray(self._gym.render())
 
     def close(self):

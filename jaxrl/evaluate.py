@@ -171,35 +171,29 @@ def evaluate_params(algo, env, env_params, params, key, num_episodes: int = 32, 
 def episode_recorder(env, env_params, act, policy_params, renderer, max_frames: int = 1000):
     """`record(key)`: one greedy episode of one seed, drawn frame by frame, as (frames,
     return, length, terminated, final reward). Reset, step and policy are compiled once, for
-    every episode it records."""
+    every episode it records; the step is the evaluation's (`ClipAction`, `step_no_reset`)."""
     import numpy as np
 
-    from envs.core import Box
-
-    space = env.action_space(env_params)
-    limit = int(env_params.max_steps_in_episode)
+    env = ClipAction(env)
     reset = jax.jit(lambda k: env.reset(k, env_params))
-    step = jax.jit(lambda k, s, a: env.step_env(k, s, a, env_params))
+    step = jax.jit(lambda k, s, a: env.step_no_reset(k, s, a, env_params))
     policy = jax.jit(lambda o, k: act(policy_params, o, k, True))
 
     def record(key):
         k_reset, key = jax.random.split(key)
         obs, state = reset(k_reset)
-        frames, total, t, terminated, reward = [], 0.0, 0, False, 0.0
-        while t < limit:
+        frames, total, t, terminated, truncated = [], 0.0, 0, False, False
+        while not (terminated or truncated):
             key, k_act, k_env = jax.random.split(key, 3)
             action = policy(obs, k_act)
-            if isinstance(space, Box):
-                action = jnp.clip(action, space.low, space.high)
             if len(frames) < max_frames:
                 frames.append(renderer(state, action))
-            obs, state, reward, terminated, _ = step(k_env, state, action)
+            obs, state, reward, terminated, truncated, _ = step(k_env, state, action)
             total, t = total + float(reward), t + 1
-            if bool(terminated):
-                break
+            terminated, truncated = bool(terminated), bool(truncated)
         if len(frames) < max_frames:
             frames.append(renderer(state, None))
-        return np.stack(frames), total, t, bool(terminated), float(reward)
+        return np.stack(frames), total, t, terminated, float(reward)
 
     return record
 
