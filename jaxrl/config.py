@@ -130,17 +130,18 @@ PRESETS[("a2c", "MarsLander-v0")].update(num_envs=64, rollout_len=16, lr=4e-4)
 # episodes: landed 39 and 41 (gamma 0.99), against 21 and 30 without either (gamma 0.98) and
 # the report's 30. 300k x 4 seeds: 82 of 128 against 40 (benchmarks/RESULTS.md).
 PRESETS[("dqn", "MarsLander-v0")].update(layer_norm=True, env_params={"observe_rest": True})
-# REINFORCE on Mars: episodic batches (32 envs x 2,000 steps, the episodes that start by step
-# 1,000). CPU, 10M steps, 2 seeds, 50 greedy episodes: landed 21 and 0 (the other seed hovers on
-# the flag to the limit), against 8 and 0 for the same windows run on (9.4M) and 0 and 0 (all
-# crashed) for 64 envs x 500 steps run on. Such a batch gives 160 updates in 10M steps, and at
-# LunarLander's lr 3e-3 the policy was still near uniform at the end (entropy 1.13-1.16 nats of
-# 1.39); at lr 1.2e-2 (a sweep with 6e-3, the same 2 seeds, 10.3M): landed 24 and 0 (6e-3: 19
-# and 0), and the landing seed's training episodes landed 52% of the time in the last chunk
-# (6e-3: 40%), where no training episode at 3e-3 ever landed. The other seed still hovers.
-# Seeds 2 and 3 at 1.2e-2: 0 and 9 greedy, 0 and 27 sampled (benchmarks/RESULTS.md, stop 37).
-PRESETS[("reinforce", "MarsLander-v0")].update(num_envs=32, rollout_len=2000, episodic=True,
-                                               lr=1.2e-2)
+# REINFORCE on Mars: episodic batches (every env reset at the start of each rollout; the episodes
+# that start by step rollout_len - 1,000 count). 32 envs x 2,000 steps at lr 1.2e-2 (CPU, 10.3M
+# steps, 4 seeds, 50 greedy episodes: landed 24, 0, 0, 9) runs 312k sequential steps, ~26 minutes
+# on an H100 at ~5 ms a lander step; a step costs about the same for 8 x 256 envs, so the preset
+# takes 256 envs x 1,000 steps (each env's first episode) at twice the rate, 20M steps, which fit
+# the 10 minutes. H100, 8 seeds, 17.4M steps in 464 s with compile: landed 0, 8, 0, 23, 19, 0,
+# 0, 11 of 50 (median 4), 3 seeds landing in training; four seeds' training episodes hover on the
+# flag (return ~500, the +0.5 a step on it). A sweep of 8 other seeds a rate (19.7M steps): 1
+# of 8 seeds landed in training at 1.2e-2, 6 of 8 at 2.4e-2 (benchmarks/RESULTS.md, stops 35-37
+# and 45).
+PRESETS[("reinforce", "MarsLander-v0")].update(num_envs=256, rollout_len=1000, episodic=True,
+                                               lr=2.4e-2, total_steps=20_000_000)
 # The Ant: Brax PPO's published settings (4096 envs; 2048 x 32 sequences of 5 steps per batch =
 # 4096 envs x 80 steps; 4 epochs of 32 minibatches; discount 0.97; lr 3e-4; entropy 1e-2; reward
 # scaling 10; normalised observations; clip 0.3), with one 80-step rollout per env.
