@@ -64,6 +64,16 @@ def _brax_env(name: str, backend: str, kwargs: tuple = ()):
         return brax_envs.get_environment(name, backend=backend, **dict(kwargs))
 
 
+@functools.cache
+def _observation_size(name: str, backend: str, kwargs: tuple = ()) -> int:
+    # Brax's `observation_size` runs the env's reset op by op to read one shape (the Ant: ~1,000
+    # small XLA compiles, ~30 s on a CPU); its abstract evaluation gives the shape, compiling
+    # nothing.
+    env = _brax_env(name, backend, kwargs)
+    with quiet_brax():
+        return jax.eval_shape(env.reset, jax.random.PRNGKey(0)).obs.shape[-1]
+
+
 @struct.dataclass
 class BraxParams(EnvParams):
     max_steps_in_episode: int = 1000
@@ -119,7 +129,9 @@ class BraxEnv(Env):
         return 1 / 16
 
     def observation_space(self, params):
-        return Box(-jnp.inf, jnp.inf, (self.brax_env(params).observation_size,))
+        self.brax_env(params)  # the backend's check
+        size = _observation_size(self.brax_name, params.backend, tuple(params.brax_kwargs))
+        return Box(-jnp.inf, jnp.inf, (size,))
 
     def action_space(self, params):
         return Box(-1.0, 1.0, (self.brax_env(params).action_size,), bounded=True)

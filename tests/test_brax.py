@@ -34,6 +34,29 @@ def test_spaces_and_fresh_resets(ant):
     assert np.all(np.abs(obs[:, 0] - z0) <= 0.1 + 1e-6)  # plus Brax's uniform reset noise
 
 
+def test_the_observation_space_compiles_almost_nothing():
+    """Brax's `observation_size` runs the env's reset op by op (the Hopper: 764 small XLA
+    compiles, the Ant ~1,000); the adapter reads the shape from an abstract evaluation, and
+    only the Box's own bounds compile (3 measured)."""
+    import jax.monitoring
+
+    env, params = envs.make("brax-hopper")
+    env.brax_env(params)  # building the MJX model itself puts arrays on the device
+    compiles, listening = [], [True]
+
+    def listen(event, duration, **kwargs):
+        if listening[0] and event.endswith("backend_compile_duration"):
+            compiles.append(duration)
+
+    jax.monitoring.register_event_duration_secs_listener(listen)
+    try:
+        shape = env.observation_space(params).shape
+    finally:
+        listening[0] = False
+    assert shape == (11,) and env.action_space(params).shape == (3,)  # Brax's Hopper
+    assert len(compiles) < 10, len(compiles)
+
+
 def test_truncation_at_the_limit_then_a_fresh_initial_state(ant):
     env, params, reset, step = ant
     obs, state = reset(jax.random.split(jax.random.key(1), N), params)

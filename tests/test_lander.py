@@ -341,25 +341,47 @@ def test_render_draws_gymnasiums_picture_and_writes_a_gif(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ep.gif"]  # no half-written file
 
 
+def _random_steps(params, steps=400):
+    """(obs, reward, terminated) of `steps` auto-resetting steps of one discrete lander under
+    random actions: several episodes, each ending in contact with the ground."""
+    env = lander.LunarLander()
+
+    def body(state, k):
+        ka, ks = jax.random.split(k)
+        obs, state, r, term, _, _ = env.step(ks, state, jax.random.randint(ka, (), 0, 4), params)
+        return state, (obs, r, term)
+
+    _, state = env.reset(jax.random.key(3), params)
+    return jax.lax.scan(body, state, jax.random.split(jax.random.key(4), steps))[1]
+
+
 def test_the_cpu_solver_fences_change_no_trajectory():
     """`solver_fences` (on by default on the CPU) only cuts XLA's fusions: 400 auto-resetting
     steps of one env under random actions (several episodes, each ending in contact with the
     ground) come out the same with and without them. One env, not a batch: the two compiles
     (the unfenced one is the dear one) are the test's cost."""
-    env = lander.LunarLander()
-
-    def run(params):
-        def body(state, k):
-            ka, ks = jax.random.split(k)
-            obs, state, r, term, _, _ = env.step(ks, state, jax.random.randint(ka, (), 0, 4),
-                                                 params)
-            return state, (obs, r, term)
-
-        _, state = env.reset(jax.random.key(3), params)
-        return jax.lax.scan(body, state, jax.random.split(jax.random.key(4), 400))[1]
-
-    fenced, plain = (jax.jit(run)(PARAMS.replace(solver_fences=f)) for f in (True, False))
+    fenced, plain = (jax.jit(_random_steps)(PARAMS.replace(solver_fences=f))
+                     for f in (True, False))
     assert int(jnp.sum(fenced[2])) >= 2, "fewer than two episodes ended: too few contacts"
     np.testing.assert_array_equal(np.asarray(fenced[2]), np.asarray(plain[2]))
     np.testing.assert_allclose(np.asarray(fenced[0]), np.asarray(plain[0]), atol=1e-4)
     np.testing.assert_allclose(np.asarray(fenced[1]), np.asarray(plain[1]), atol=1e-3)
+
+
+def test_the_world_step_jitted_once_steps_exactly_as_the_inlined_one(monkeypatch):
+    """With concrete params the lander's world step is a jitted call (traced once, reused by
+    every program that steps a lander); XLA inlines it, so 400 auto-resetting steps of one env
+    under random actions, episodes ending in ground contact, are the same to the bit as with
+    `physics.world_step` traced inline (one env, as in the fences test: two compiles)."""
+    from envs.lander import lunar_lander
+
+    # The params closed over, not a jit argument (traced params step unjitted); a new lambda
+    # each time: a new trace, not jit's cached one.
+    jitted = jax.jit(lambda: _random_steps(PARAMS))()
+    monkeypatch.setattr(lunar_lander, "_jitted_world_step", lambda *args, params, contacts:
+                        physics.world_step(lunar_lander.scene_of(params), *args[:4], params,
+                                           args[4], contacts=contacts))
+    inline = jax.jit(lambda: _random_steps(PARAMS))()
+    assert int(jnp.sum(jitted[2])) >= 2, "fewer than two episodes ended: too few contacts"
+    for a, b in zip(jitted, inline):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))

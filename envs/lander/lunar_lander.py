@@ -13,6 +13,7 @@ import math
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from envs.core import Box, Discrete, Env, EnvParams, EnvState
@@ -98,6 +99,25 @@ def _scene(key: tuple) -> ph.Scene:
 
 def scene_of(params: LunarLanderParams) -> ph.Scene:
     return _scene(tuple(getattr(params, f) for f in _SCENE_FIELDS))
+
+
+def _world_step(scene, physics, terrain, force, torque, params, flags, contacts):
+    """`ph.world_step`, as one jitted function where the params are concrete values.
+
+    Inside the caller's trace the jit is a call whose program is traced once per params and
+    input shapes and reused by every later program that steps a lander (XLA inlines it: the
+    compiled code is the same). A Python float param stays a Python constant, computed as
+    before. Params that are traced (vmapped over a batch of params) step unjitted."""
+    if all(isinstance(x, (bool, int, float, np.generic)) for x in jax.tree.leaves(params)):
+        return _jitted_world_step(physics, terrain, force, torque, flags, params=params,
+                                  contacts=contacts)
+    return ph.world_step(scene, physics, terrain, force, torque, params, flags, contacts=contacts)
+
+
+@functools.partial(jax.jit, static_argnames=("params", "contacts"))
+def _jitted_world_step(physics, terrain, force, torque, flags, params, contacts):
+    return ph.world_step(scene_of(params), physics, terrain, force, torque, params, flags,
+                         contacts=contacts)
 
 
 @struct.dataclass
@@ -249,8 +269,8 @@ class LunarLander(Env):
             bodies=bodies, awake=state.physics.awake | fired,
             sleep_time=jnp.where(wake, 0.0, state.physics.sleep_time))
         # 6. world.Step.
-        physics, events = ph.world_step(scene, physics, terrain, force, turbulence, params,
-                                        state.legs_contact, contacts=contacts)
+        physics, events = _world_step(scene, physics, terrain, force, turbulence, params,
+                                      state.legs_contact, contacts)
         game_over = state.game_over | events.hull_begin
         state = state.replace(
             time=state.time + 1,
