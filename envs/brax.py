@@ -65,11 +65,10 @@ def _brax_env(name: str, backend: str, kwargs: tuple = ()):
 
 
 @functools.cache
-def _observation_size(name: str, backend: str, kwargs: tuple = ()) -> int:
+def _observation_size(env) -> int:
     # Brax's `observation_size` runs the env's reset op by op to read one shape (the Ant: ~1,000
     # small XLA compiles, ~30 s on a CPU); its abstract evaluation gives the shape, compiling
-    # nothing.
-    env = _brax_env(name, backend, kwargs)
+    # nothing. `env` is one of `_brax_env`'s cached instances.
     with quiet_brax():
         return jax.eval_shape(env.reset, jax.random.PRNGKey(0)).obs.shape[-1]
 
@@ -129,9 +128,7 @@ class BraxEnv(Env):
         return 1 / 16
 
     def observation_space(self, params):
-        self.brax_env(params)  # the backend's check
-        size = _observation_size(self.brax_name, params.backend, tuple(params.brax_kwargs))
-        return Box(-jnp.inf, jnp.inf, (size,))
+        return Box(-jnp.inf, jnp.inf, (_observation_size(self.brax_env(params)),))
 
     def action_space(self, params):
         return Box(-1.0, 1.0, (self.brax_env(params).action_size,), bounded=True)

@@ -101,7 +101,7 @@ def scene_of(params: LunarLanderParams) -> ph.Scene:
     return _scene(tuple(getattr(params, f) for f in _SCENE_FIELDS))
 
 
-def _world_step(scene, physics, terrain, force, torque, params, flags, contacts):
+def _world_step(physics, terrain, force, torque, params, flags, contacts):
     """`ph.world_step`, as one jitted function where the params are concrete values.
 
     Inside the caller's trace the jit is a call whose program is traced once per params and
@@ -111,7 +111,8 @@ def _world_step(scene, physics, terrain, force, torque, params, flags, contacts)
     if all(isinstance(x, (bool, int, float, np.generic)) for x in jax.tree.leaves(params)):
         return _jitted_world_step(physics, terrain, force, torque, flags, params=params,
                                   contacts=contacts)
-    return ph.world_step(scene, physics, terrain, force, torque, params, flags, contacts=contacts)
+    return ph.world_step(scene_of(params), physics, terrain, force, torque, params, flags,
+                         contacts=contacts)
 
 
 @functools.partial(jax.jit, static_argnames=("params", "contacts"))
@@ -269,7 +270,7 @@ class LunarLander(Env):
             bodies=bodies, awake=state.physics.awake | fired,
             sleep_time=jnp.where(wake, 0.0, state.physics.sleep_time))
         # 6. world.Step.
-        physics, events = _world_step(scene, physics, terrain, force, turbulence, params,
+        physics, events = _world_step(physics, terrain, force, turbulence, params,
                                       state.legs_contact, contacts)
         game_over = state.game_over | events.hull_begin
         state = state.replace(
