@@ -359,9 +359,12 @@ def test_the_cpu_solver_fences_change_no_trajectory():
     """`solver_fences` (on by default on the CPU) only cuts XLA's fusions: 400 auto-resetting
     steps of one env under random actions (several episodes, each ending in contact with the
     ground) come out the same with and without them. One env, not a batch: the two compiles
-    (the unfenced one is the dear one) are the test's cost."""
-    fenced, plain = (jax.jit(_random_steps)(PARAMS.replace(solver_fences=f))
-                     for f in (True, False))
+    (the unfenced one is the dear one) are the test's cost. The params are closed over, so the
+    fenced program is the one the next test compiles too (the session's compilation cache
+    builds it once)."""
+    assert PARAMS.solver_fences is None and jax.default_backend() == "cpu"  # None: on, here
+    fenced, plain = (jax.jit(lambda: _random_steps(p))()
+                     for p in (PARAMS, PARAMS.replace(solver_fences=False)))
     assert int(jnp.sum(fenced[2])) >= 2, "fewer than two episodes ended: too few contacts"
     np.testing.assert_array_equal(np.asarray(fenced[2]), np.asarray(plain[2]))
     np.testing.assert_allclose(np.asarray(fenced[0]), np.asarray(plain[0]), atol=1e-4)
