@@ -114,19 +114,18 @@ PRESETS: dict[tuple[str, str], dict[str, Any]] = {
 }
 # The Mars lander: each LunarLander preset with the 10-minute budget. DQN explores down to 2%
 # (a landing needs 0.5 s at rest, Box2D's sleep rule, which one random engine firing breaks).
+# Mars A2C: LunarLander's wide batch (256 envs x 8 steps, lr 1e-3 decayed) for 16M steps, what a
+# GPU runs in the 10 minutes. H100, 8 seeds, 414 s with compile: landed 0, 1, 1, 2, 0, 7, 1, 2 of
+# 50 (median 1), no seed landing over 7% of its training episodes; the old 64 x 16 at 4e-4 (10M,
+# ~13 minutes of sequential steps on a GPU) landed 0 and 1 of 32 on the CPU (RESULTS, stop 46).
 for _algo, _lunar, _mars, _steps in (
         ("dqn", "LunarLander-v3", "MarsLander-v0", 1_000_000),
-        ("a2c", "LunarLander-v3", "MarsLander-v0", 10_000_000),
+        ("a2c", "LunarLander-v3", "MarsLander-v0", 16_000_000),
         ("a3c", "LunarLander-v3", "MarsLander-v0", 10_000_000),
         ("reinforce", "LunarLander-v3", "MarsLander-v0", 10_000_000),
         ("ddpg", "LunarLanderContinuous-v3", "MarsLanderContinuous-v0", 1_000_000)):
     PRESETS[(_algo, _mars)] = {**PRESETS[(_algo, _lunar)], "total_steps": _steps}
 PRESETS[("dqn", "MarsLander-v0")].update(eps_end=0.02, exploration_fraction=0.1)
-# Mars A2C: LunarLander's wide batch (256 envs x 8 steps, lr 1e-3 decayed), 16M steps, what a
-# GPU runs in the 10 minutes. H100, 8 seeds, 414 s with compile: landed 0, 1, 1, 2, 0, 7, 1, 2 of
-# 50 (median 1), no seed landing over 7% of its training episodes; the old 64 x 16 at 4e-4 (10M,
-# ~13 minutes of sequential steps on a GPU) landed 0 and 1 of 32 on the CPU (RESULTS, stop 46).
-PRESETS[("a2c", "MarsLander-v0")].update(total_steps=16_000_000)
 # LayerNorm in the Q-network and the sleep timer in the observation (an env param: the landing
 # rule's 0.5 s at rest, which the spec's 8 numbers hide). CPU, 1M steps, 2 seeds, 50 greedy
 # episodes: landed 39 and 41 (gamma 0.99), against 21 and 30 without either (gamma 0.98) and

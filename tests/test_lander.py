@@ -381,9 +381,7 @@ def test_the_world_step_jitted_once_steps_exactly_as_the_inlined_one(monkeypatch
     # The params closed over, not a jit argument (traced params step unjitted); a new lambda
     # each time: a new trace, not jit's cached one.
     jitted = jax.jit(lambda: _random_steps(PARAMS))()
-    monkeypatch.setattr(lunar_lander, "_jitted_world_step", lambda *args, params, contacts:
-                        physics.world_step(lunar_lander.scene_of(params), *args[:4], params,
-                                           args[4], contacts=contacts))
+    monkeypatch.setattr(lunar_lander, "_jitted_world_step", lunar_lander._step_world)
     inline = jax.jit(lambda: _random_steps(PARAMS))()
     assert int(jnp.sum(jitted[2])) >= 2, "fewer than two episodes ended: too few contacts"
     for a, b in zip(jitted, inline):

@@ -101,24 +101,24 @@ def scene_of(params: LunarLanderParams) -> ph.Scene:
     return _scene(tuple(getattr(params, f) for f in _SCENE_FIELDS))
 
 
-def _world_step(physics, terrain, force, torque, params, flags, contacts):
+def _step_world(physics, terrain, force, torque, flags, params, contacts):
+    return ph.world_step(scene_of(params), physics, terrain, force, torque, params, flags,
+                         contacts=contacts)
+
+
+_jitted_world_step = jax.jit(_step_world, static_argnames=("params", "contacts"))
+
+
+def _world_step(physics, terrain, force, torque, flags, params, contacts):
     """`ph.world_step`, as one jitted function where the params are concrete values.
 
     Inside the caller's trace the jit is a call whose program is traced once per params and
     input shapes and reused by every later program that steps a lander (XLA inlines it: the
     compiled code is the same). A Python float param stays a Python constant, computed as
     before. Params that are traced (vmapped over a batch of params) step unjitted."""
-    if all(isinstance(x, (bool, int, float, np.generic)) for x in jax.tree.leaves(params)):
-        return _jitted_world_step(physics, terrain, force, torque, flags, params=params,
-                                  contacts=contacts)
-    return ph.world_step(scene_of(params), physics, terrain, force, torque, params, flags,
-                         contacts=contacts)
-
-
-@functools.partial(jax.jit, static_argnames=("params", "contacts"))
-def _jitted_world_step(physics, terrain, force, torque, flags, params, contacts):
-    return ph.world_step(scene_of(params), physics, terrain, force, torque, params, flags,
-                         contacts=contacts)
+    concrete = all(isinstance(x, (bool, int, float, np.generic)) for x in jax.tree.leaves(params))
+    step = _jitted_world_step if concrete else _step_world
+    return step(physics, terrain, force, torque, flags, params=params, contacts=contacts)
 
 
 @struct.dataclass
@@ -270,8 +270,8 @@ class LunarLander(Env):
             bodies=bodies, awake=state.physics.awake | fired,
             sleep_time=jnp.where(wake, 0.0, state.physics.sleep_time))
         # 6. world.Step.
-        physics, events = _world_step(physics, terrain, force, turbulence, params,
-                                      state.legs_contact, contacts)
+        physics, events = _world_step(physics, terrain, force, turbulence, state.legs_contact,
+                                      params, contacts)
         game_over = state.game_over | events.hull_begin
         state = state.replace(
             time=state.time + 1,
