@@ -26,7 +26,8 @@ sys.path.insert(0, os.path.dirname(HERE))
 sys.path.insert(0, HERE)
 sys.path.insert(0, os.path.join(HERE, "peers"))
 
-from common import write_json  # noqa: E402
+from common import STOCHASTIC, sampled_eval, write_json  # noqa: E402
+import records  # noqa: E402
 
 import jax  # noqa: E402
 
@@ -88,8 +89,11 @@ OWN_FLAGS = {"--algo": "--parts", "--env": "(the Ant)", "--num-seeds": "--seeds"
 
 
 def train_ours(algo: str, steps: int, out: str | None, seeds: int, extra: list[str],
-               quiet: bool = False) -> dict:
-    from jaxrl.train import parse_args, train
+               quiet: bool = False, results: str | None = None) -> dict:
+    """Train `seeds` seeds of `algo` on the Ant; with `results` (a path), append its results
+    records there (the sampled-action evaluation too, for stochastic policies)."""
+    from jaxrl.flags import parse_args
+    from jaxrl.run import setup, train
 
     argv = ["--algo", algo, "--env", "brax-ant", "--num-seeds", str(seeds), "--total-steps",
             str(steps), "--eval-episodes", "4", *extra]
@@ -100,7 +104,13 @@ def train_ours(algo: str, steps: int, out: str | None, seeds: int, extra: list[s
     t0 = time.perf_counter()
     summary = train(run, cfg, quiet=quiet, out_dir=out_dir)  # the bar shows a long run's progress
     history = summary.get("history") or []
+    sampled = sampled_eval(run, setup(run, cfg), summary["states"])[0] \
+        if algo in STOCHASTIC else None
+    if results:
+        records.append(results, records.training_records(summary, run, records.command_line(),
+                                                         sampled))
     return {"algo": algo, "seeds": seeds, "env_steps_per_seed": summary["env_steps_per_seed"],
+            "sampled_return_per_seed": sampled,
             "wall_s": time.perf_counter() - t0, "train_s": summary["train_seconds"],
             "compile_s": summary["compile_seconds"], "steps_per_s": summary["steps_per_second"],
             "eval_return_per_seed": summary["eval_return_per_seed"],
@@ -122,6 +132,9 @@ def main(argv=None):
     p.add_argument("--extra", default="", help="extra flags for our runs, space-separated")
     p.add_argument("--out", default=None)
     p.add_argument("--json", default=None)
+    p.add_argument("--results", default=records.default_path(__file__),
+                   help="append the training parts' results records to this JSON list "
+                        "(default: benchmarks/results/ant.json; '' for none)")
     p.add_argument("--quiet", action="store_true", help="no progress bar for our training runs")
     args = p.parse_args(argv)
     for flag in (f.split("=")[0] for f in args.extra.split()):
@@ -142,7 +155,7 @@ def main(argv=None):
     for algo in ("ppo", "a2c", "ddpg", "td3"):
         if algo in parts:
             r = train_ours(algo, args.steps, args.out, args.seeds, args.extra.split(),
-                           quiet=args.quiet)
+                           quiet=args.quiet, results=args.results)
             results[algo] = r
             print(f"ours {algo}: {r['env_steps_per_seed']:,} steps in {r['train_s']:.0f} s "
                   f"(compile {r['compile_s']:.0f} s), {r['steps_per_s']:.3g} steps/s, "

@@ -40,7 +40,8 @@ def load_run(run_dir: str, prog: str, check: Callable[[Any], str | None] | None 
     import jax
 
     from jaxrl import checkpoint
-    from jaxrl.train import parse_args, restore_states, setup
+    from jaxrl.flags import parse_args
+    from jaxrl.run import restore_states, setup
 
     config = os.path.join(run_dir, "config.json")
     if not os.path.isfile(config):
@@ -56,6 +57,26 @@ def load_run(run_dir: str, prog: str, check: Callable[[Any], str | None] | None 
     key = run.seed if init_key is None else init_key
     fresh = s.trainer.init(jax.random.key(key), s.hp, seeds_per_member=run.num_seeds)
     return LoadedRun(run, cfg, s, saved[-1], restore_states(saved[-1], fresh, s.env), fresh)
+
+
+def sampled_eval(run, s, states):
+    """(mean return per run, success rate per run or None) of `run.eval_episodes` episodes per
+    run with the policy's sampled actions (other reset keys than the greedy evaluation's)."""
+    import jax
+    import numpy as np
+
+    from jaxrl.episodes import success
+    from jaxrl.run import evaluate_states
+
+    result = evaluate_states(run, s.algo, s.env, s.env_params, states,
+                             jax.random.key(run.seed + 13), greedy=False)
+    ok = success(s.env, result, s.env_params)
+    return ([round(float(x), 3) for x in np.asarray(result.returns).mean(1)],
+            None if ok is None else [float(x) for x in np.asarray(ok).mean(1)])
+
+
+# Agents whose policy is a distribution: they are also evaluated with sampled actions.
+STOCHASTIC = ("reinforce", "a2c", "a3c", "ppo")
 
 
 def write_json(path: str | None, results: dict) -> None:

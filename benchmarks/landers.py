@@ -35,7 +35,8 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 sys.path.insert(0, HERE)
 
-from common import write_json  # noqa: E402
+from common import STOCHASTIC, sampled_eval, write_json  # noqa: E402
+import records  # noqa: E402
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
@@ -49,8 +50,6 @@ RUNS = [("dqn", "LunarLander-v3"), ("reinforce", "LunarLander-v3"), ("a2c", "Lun
 SOLVE_LINE = {"LunarLander": ("return_sum", 200.0, "return"),
               "MarsLander": ("successes", 0.6, "landing rate")}
 EVAL_EPISODES = 50
-# Agents whose policy is a distribution: they are also evaluated with sampled actions.
-STOCHASTIC = ("reinforce", "a2c", "a3c", "ppo")
 
 
 def solve_line(env_id: str) -> tuple[str, float, str]:
@@ -149,11 +148,13 @@ def best_policy_row(best, part, eval_episodes):
 
 
 def run_one(algo, env_id, seeds, out, total_steps=None, extra=(), eval_episodes=EVAL_EPISODES,
-            gif=False, gif_episodes=1):
-    """Train one (algo, lander) pair; one row per sweep member (one row without --sweep)."""
+            gif=False, gif_episodes=1, results=None):
+    """Train one (algo, lander) pair; one row per sweep member (one row without --sweep). With
+    `results` (a path), append its results records there (`records.py`)."""
     from jaxrl.config import validate
     from jaxrl.evaluate import save_episode_gif
-    from jaxrl.train import parse_args, setup, train
+    from jaxrl.flags import parse_args
+    from jaxrl.run import setup, train
 
     argv = ["--algo", algo, "--env", env_id, "--num-seeds", str(seeds),
             "--eval-episodes", str(eval_episodes), *extra]
@@ -168,13 +169,16 @@ def run_one(algo, env_id, seeds, out, total_steps=None, extra=(), eval_episodes=
     s = setup(run, cfg)
     sampled = sampled_eval(run, s, summary["states"]) if algo in STOCHASTIC else None
     rows = member_rows(summary, algo, env_id, seeds, eval_episodes, sampled)
+    if results:
+        records.append(results, records.training_records(
+            summary, run, records.command_line(), None if sampled is None else sampled[0]))
     if gif and out_dir:
         from envs.render import can_render
 
-        if can_render(env_id):
+        if can_render(s.env, s.env_params):
             best = int(np.argmax(summary["eval_return_per_seed"]))
             path, ret, length, gif_endings = save_episode_gif(
-                env_id, s.env, s.env_params, s.algo, summary["states"], best,
+                s.env, s.env_params, s.algo, summary["states"], best,
                 os.path.join(out_dir, "landing.gif"), jax.random.key(run.seed + 11),
                 episodes=gif_episodes)
             for r in rows:
@@ -182,19 +186,6 @@ def run_one(algo, env_id, seeds, out, total_steps=None, extra=(), eval_episodes=
                             "return": float(ret), "length": float(length),
                             "endings": gif_endings}
     return rows
-
-
-def sampled_eval(run, s, states):
-    """(mean return per run, success rate per run or None) of `run.eval_episodes` episodes per
-    run with the policy's sampled actions (other reset keys than the greedy evaluation's)."""
-    from jaxrl.evaluate import success
-    from jaxrl.train import evaluate_states
-
-    result = evaluate_states(run, s.algo, s.env, s.env_params, states,
-                             jax.random.key(run.seed + 13), greedy=False)
-    ok = success(run.env, result, s.env_params)
-    return ([round(float(x), 3) for x in np.asarray(result.returns).mean(1)],
-            None if ok is None else [float(x) for x in np.asarray(ok).mean(1)])
 
 
 def _f(x, fmt):
@@ -210,6 +201,9 @@ def main(argv=None):
     p.add_argument("--extra", default="", help="extra training flags, space-separated")
     p.add_argument("--out", default=None)
     p.add_argument("--json", default=None)
+    p.add_argument("--results", default=None,
+                   help="append the results records to this JSON list (default: "
+                        "benchmarks/results/landers.json; none with --quick; '' for none)")
     p.add_argument("--eval-episodes", type=int, default=EVAL_EPISODES)
     p.add_argument("--gif", action="store_true",
                    help="with --out: a GIF of greedy episodes of each run's best seed")
@@ -226,6 +220,8 @@ def main(argv=None):
             p.error(f"unknown run {':'.join(bad[0])!r}; choose from: "
                     + ", ".join(f"{a}:{e}" for a, e in RUNS))
     extra = args.extra.split()
+    if args.results is None:
+        args.results = "" if args.quick else records.default_path(__file__)
     if args.quick:
         runs = runs[:1] if not args.runs else runs
         args.seeds, args.total_steps, args.eval_episodes = 2, args.total_steps or 2048, 4
@@ -240,7 +236,8 @@ def main(argv=None):
     rows = []
     for algo, env_id in runs:
         for r in run_one(algo, env_id, args.seeds, args.out, args.total_steps, extra,
-                         args.eval_episodes, gif=args.gif, gif_episodes=args.gif_episodes):
+                         args.eval_episodes, gif=args.gif, gif_episodes=args.gif_episodes,
+                         results=args.results):
             rows.append(r)
             name = f"{env_id} {algo}" + "".join(f" {k}={v:g}" for k, v in r["sweep"].items())
             print(f"{name:<30}{r['seeds_solved']:>4}/{args.seeds:<2}"

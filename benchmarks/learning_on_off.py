@@ -15,8 +15,8 @@ an episode (the landings need the updates themselves: "after" falls back towards
 Training metrics (metrics.csv, the learning curve, `--keep-best`'s choice, `landers.py`'s solve
 line) are measured while the agent learns. Where the two plays differ by much more than their
 noise, the policy adapts within an episode through its own updates, and the training curve
-overstates the policy a test episode meets: A3C on the Mars lander (benchmarks/RESULTS.md,
-stop 38) lands 59% of its training episodes learning and 18% frozen, and 14% in a sampled
+overstates the policy a test episode meets: A3C on the Mars lander (CPU, 2 seeds)
+lands 59% of its training episodes learning and 18% frozen, and 14% in a sampled
 evaluation.
 
     python benchmarks/learning_on_off.py RUN_DIR [--updates 300] [--key 7] [--json F]
@@ -133,11 +133,13 @@ def compare(run_dir: str, updates: int, key: int, prog: str = "learning_on_off.p
 
 def quick_run(out_dir: str) -> str:
     """A short A3C run on CartPole with a checkpoint, for --quick."""
-    from jaxrl.train import main as train_main
+    from jaxrl.flags import parse_args
+    from jaxrl.run import train
 
-    train_main(["--algo", "a3c", "--env", "CartPole-v1", "--num-seeds", "2", "--total-steps",
-                "8192", "--num-actors", "4", "--envs-per-actor", "2", "--eval-episodes", "2",
-                "--out", out_dir, "--quiet"])
+    run, cfg, _ = parse_args(["--algo", "a3c", "--env", "CartPole-v1", "--num-seeds", "2",
+                              "--total-steps", "8192", "--num-actors", "4", "--envs-per-actor",
+                              "2", "--eval-episodes", "2", "--out", out_dir])
+    train(run, cfg, quiet=True, out_dir=out_dir)
     return out_dir
 
 

@@ -57,7 +57,7 @@ def read_trace(trace_dir: str):
 
 
 def _busiest_line(events, pids):
-    """(pid, tid) of the device timeline with the most events. A device's trace has several
+    """(pid, tid) of the busiest timeline of the device (most events). A device's trace has several
     lines (XLA modules, XLA ops, one per stream) that cover the same time; summing them all would
     count a kernel twice, so one line is read: the stream that ran the most kernels."""
     counts = collections.Counter((e["pid"], e.get("tid")) for e in events

@@ -32,7 +32,8 @@ CASES = [
 
 def bench_case(algo, env_id, seeds, overrides, chunks, repeats, mesh_spec):
     from jaxrl import loop, sharding
-    from jaxrl.train import parse_args, setup
+    from jaxrl.flags import parse_args
+    from jaxrl.run import setup
 
     run, cfg, _ = parse_args(["--algo", algo, "--env", env_id, "--num-seeds", str(seeds),
                               *overrides])

@@ -89,7 +89,8 @@ def _flag(name):
 
 
 def run_ours(algo, env_id, overrides, seeds, total_steps=None):
-    from jaxrl.train import parse_args, train
+    from jaxrl.flags import parse_args
+    from jaxrl.run import train
 
     argv = ["--algo", algo, "--env", env_id, "--num-seeds", str(seeds),
             "--eval-episodes", str(EVAL_EPISODES)]

@@ -18,17 +18,28 @@ from collections.abc import Callable
 import jax
 import numpy as np
 
-from envs.core import Box, Discrete, Env, EnvParams, EnvState, Space
-from jaxrl._platform import avoid_cpu_deadlock as _avoid_cpu_deadlock
+from envs.core import BatchEnv, Box, Discrete, Env, EnvParams, EnvState, Space
+from envs._platform import avoid_cpu_deadlock as _avoid_cpu_deadlock
 
 _avoid_cpu_deadlock()
 
 _REGISTRY: dict[str, Callable[[], Env]] = {}
+# prefix -> (maker(env_id, num_envs, **params) -> (BatchEnv, params), one line for --list-envs)
+_FAMILIES: dict[str, tuple[Callable, str]] = {}
 
 
 def register(env_id: str, factory: Callable[[], Env]) -> None:
-    """Register an environment factory under `env_id`."""
+    """Register an environment factory under `env_id`: `factory()` returns the env, whose
+    `default_params`, rules (`success_rule`, `endings`) and renderer (`make_renderer`) come
+    with it."""
     _REGISTRY[env_id] = factory
+
+
+def register_family(prefix: str, maker: Callable, description: str) -> None:
+    """Register the ids that start with `prefix` ('ALE/', 'gym:'): batch envs with host state
+    (`envs.core.BatchEnv`), built for a number of envs by `maker(env_id, num_envs, **params)
+    -> (env, params)`."""
+    _FAMILIES[prefix] = (maker, description)
 
 
 def list_envs() -> list[str]:
@@ -36,15 +47,32 @@ def list_envs() -> list[str]:
     return sorted(_REGISTRY)
 
 
-def make(env_id: str, **param_overrides) -> tuple[Env, EnvParams]:
+def list_families() -> list[tuple[str, str]]:
+    """(id pattern, description) of each registered family ('ALE/<Game>-v5', ...)."""
+    return [(prefix, description) for prefix, (_, description) in _FAMILIES.items()]
+
+
+def family_of(env_id: str) -> str | None:
+    """The prefix of the family `env_id` belongs to, or None for a registered JAX env."""
+    return next((p for p in _FAMILIES if env_id.startswith(p)), None)
+
+
+def make(env_id: str, num_envs: int | None = None, **param_overrides) -> tuple[Env, EnvParams]:
     """Build a registered environment and its params, with some params overridden.
+
+    A family's id ('ALE/Pong-v5', 'gym:BipedalWalker-v3') builds a batch env of `num_envs`
+    envs (default 1); a registered JAX env ignores `num_envs` (the agent vmaps it).
 
     Raises a one-line ValueError naming the valid choices for an unknown id or param name, or
     naming the expected kind for a value of the wrong kind (text for a number, a number for a
     flag), or a value out of its range (`Env.check_params`).
     """
+    family = family_of(env_id)
+    if family is not None:
+        return _FAMILIES[family][0](env_id, num_envs or 1, **param_overrides)
     if env_id not in _REGISTRY:
-        raise ValueError(f"unknown env {env_id!r}; choose one of: {', '.join(list_envs())}")
+        raise ValueError(f"unknown env {env_id!r}; choose one of: {', '.join(list_envs())} "
+                         f"or {', '.join(p + '...' for p in _FAMILIES)}")
     env = _REGISTRY[env_id]()
     params = env.default_params
     valid = [f.name for f in dataclasses.fields(params)]
@@ -97,17 +125,29 @@ def _register_builtin() -> None:
     for env_id in BRAX_ENVS:
         register(env_id, functools.partial(BraxEnv, env_id))
 
+    # Batch envs with host state, by prefix; their packages are imported when one is built.
+    from envs import atari, gym_import
+
+    register_family("ALE/", atari.make, "ALE/<Game>-v5      Atari through ale-py (pip install -e "
+                    f"'.[atari]'): {', '.join(atari.AtariVecEnv.trains_with)}")
+    register_family(gym_import.PREFIX, gym_import.make, "gym:<gymnasium id> any gymnasium env, "
+                    "stepped on the host (slow)")
+
 
 _register_builtin()
 
 __all__ = [
+    "BatchEnv",
     "Box",
     "Discrete",
     "Env",
     "EnvParams",
     "EnvState",
     "Space",
+    "family_of",
     "list_envs",
+    "list_families",
     "make",
     "register",
+    "register_family",
 ]

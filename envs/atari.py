@@ -4,7 +4,7 @@ ale-py runs `num_envs` emulators on its own C++ threads; `AtariVectorEnv.xla()` 
 step as XLA custom calls (CPU and CUDA targets), so a `lax.scan` over training updates steps the
 emulators without leaving the compiled program. This is a *batch-level* env: one emulator pool
 with a handle, not a pure per-env function, so it cannot be vmapped over seeds. It has the
-interface of `jaxrl.rollout.VecEnv` (`reset(key)`, `step(key, state, action)`, `obs_shape`,
+interface of `envs.core.BatchEnv` (`reset(key)`, `step(key, state, action)`, `obs_shape`,
 `action_dim`, ...), and every agent built on that runs on it unchanged, one seed per process.
 
 Preprocessing is ale-py's (Machado et al. 2018 / the Nature DQN protocol): frame skip 4 with a
@@ -32,7 +32,8 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from envs.core import Box, Discrete
+from envs.core import BatchEnv, Box, Discrete
+from envs.wrappers import count_episode
 
 FRAME_STACK, FRAME_SIZE = 4, 84
 FRAME_SKIP = 4
@@ -91,14 +92,13 @@ class AtariState:
     done: jax.Array  # [N] the last step ended the game: the next step is ale-py's reset step
 
 
-class AtariVecEnv:
-    """`num_envs` Atari games stepped together through ale-py's XLA custom calls."""
+class AtariVecEnv(BatchEnv):
+    """`num_envs` Atari games stepped together through ale-py's XLA custom calls (a batch env
+    with host state: one seed per process)."""
 
-    is_batch_env = True  # the loop must not vmap it over seeds
     masks_steps = True  # info["valid"] marks the steps that are transitions of the game
     eval_epsilon = 0.05  # the Atari protocol (Mnih et al. 2015) evaluates epsilon-greedily
-    discrete = True
-    has_success = False
+    trains_with = ("dqn", "a2c", "reinforce")
 
     def __init__(self, env_id: str = "ALE/Pong-v5", num_envs: int = 8, *, sticky: float = 0.0,
                  terminal_on_life_loss: bool = True, clip_rewards: bool = True,
@@ -125,13 +125,8 @@ class AtariVecEnv:
             raise ValueError(f"cannot make Atari game {self.game!r} from {env_id!r}: "
                              f"{str(e).splitlines()[0] if str(e) else type(e).__name__}") from e
         self._handle, self._reset, self._step = self.ale.xla()
-        self.action_dim = int(self.ale.single_action_space.n)
-        self.action_space = Discrete(self.action_dim)
-        self.obs_shape = (FRAME_STACK, FRAME_SIZE, FRAME_SIZE)
-        self.observation_space = Box(0, 255, self.obs_shape, jnp.uint8)
-
-    def episode_success(self, ret, length, term, last):  # Atari has no success rule
-        return jnp.zeros_like(term)
+        self.action_space = Discrete(int(self.ale.single_action_space.n))
+        self.observation_space = Box(0, 255, (FRAME_STACK, FRAME_SIZE, FRAME_SIZE), jnp.uint8)
 
     def reset(self, key):
         """Reset every game, seeded from `key`: (obs [N, 4, 84, 84] uint8, state)."""
@@ -155,15 +150,10 @@ class AtariVecEnv:
         # that step (the frame counter restarts); with life-loss terminals `term` alone cannot
         # tell a lost life from game over, so lives decide: no lives left, or a truncation.
         game_over = valid & (trunc | (term & (info["lives"] == 0)))
-        ep_return = jnp.where(valid, state.episode_return + raw, 0.0)
-        ep_length = jnp.where(valid, state.episode_length + 1, 0)
-        new_state = AtariState(
-            handle,
-            jnp.where(game_over, 0.0, ep_return),
-            jnp.where(game_over, 0, ep_length),
-            info["episode_frame_number"],
-            game_over,
-        )
+        ep_return, ep_length, next_return, next_length = count_episode(
+            state.episode_return, state.episode_length, raw, game_over, valid)
+        new_state = AtariState(handle, next_return, next_length, info["episode_frame_number"],
+                               game_over)
         out_info = {
             "final_obs": obs,
             "valid": valid,
@@ -178,6 +168,5 @@ class AtariVecEnv:
 
     def sample_actions(self, key):
         return jax.random.randint(key, (self.num_envs,), 0, self.action_dim, jnp.int32)
-
     def close(self):
         self.ale.close()

@@ -16,6 +16,7 @@ The time limit lives here, in the base class: every env state carries `time`, an
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import jax
@@ -27,6 +28,11 @@ from envs.resets import reset_where_done
 
 Array = jax.Array
 PRNGKey = jax.Array
+
+# An episode rule: f(episode_return, episode_length, terminated, last_reward) -> bool array,
+# elementwise and jit-able; `last_reward` is the reward of the episode's final step. An env
+# declares its success rule and (the landers) its endings as such rules.
+EpisodeRule = Callable[[Array, Array, Array, Array], Array]
 
 
 # --------------------------------------------------------------------------------------------
@@ -182,6 +188,22 @@ class Env:
     def action_space(self, params: EnvParams) -> Space:
         raise NotImplementedError
 
+    # -- what the env says of its own episodes and frames (optional) -------------------------
+    def success_rule(self, params: EnvParams) -> EpisodeRule | None:
+        """The env's success rule under `params` (None: it has none). One rule for the
+        training-time metrics and for evaluation."""
+        return None
+
+    def endings(self, params: EnvParams) -> dict[str, EpisodeRule] | None:
+        """How an episode ended, `{name: rule}`, rules that put every episode in exactly one
+        ending (None: the env names none)."""
+        return None
+
+    def make_renderer(self, params: EnvParams):
+        """A renderer, `r(state, action=None) -> (H, W, 3) uint8` for one unbatched state with
+        `r.close()`, or None where the env does not draw itself (`envs.render`)."""
+        return None
+
     # -- public contract ---------------------------------------------------------------------
     def reset(self, key: PRNGKey, params: EnvParams | None = None) -> tuple[Array, EnvState]:
         """Start an episode. Returns (obs, state)."""
@@ -245,3 +267,78 @@ class Env:
 
     def __repr__(self) -> str:
         return f"<{type(self).__name__} {self.id}>"
+
+
+# --------------------------------------------------------------------------------------------
+# Batch envs: num_envs envs stepped together, the interface every agent steps
+# --------------------------------------------------------------------------------------------
+class BatchEnv:
+    """`num_envs` envs stepped together as one: what an agent's update steps.
+
+    `jaxrl.rollout.VecEnv` vmaps a JAX `Env` into one; `envs.atari.AtariVecEnv` (ale-py's
+    emulator pool) and `envs.gym_import.HostVecEnv` (a gymnasium vector env) are ones by
+    themselves, with *host state*: their emulators live in this process, so the trainer runs
+    one seed per process and never saves their state in a checkpoint.
+
+    reset(key) -> (obs [N, *obs_shape], state)
+    step(key, state, action [N, ...]) -> (obs, state, reward, terminated, truncated, info), with
+        info["final_obs"], info["episode_done"], info["episode_return"],
+        info["episode_length"] (the finished episode's totals where episode_done, counted by
+        `envs.wrappers.count_episode`) and, where `masks_steps`, info["valid"]
+    sample_actions(key) -> action [N, ...]
+    """
+
+    host_state: bool = True  # False for a vmapped JAX env, whose state is a pure pytree
+    masks_steps: bool = False  # info["valid"] marks the steps that are transitions
+    eval_epsilon: float = 0.0  # the evaluation's epsilon (Atari's protocol: 0.05)
+    # The algorithms that train on it (None: every one whose action space fits).
+    trains_with: tuple[str, ...] | None = None
+
+    num_envs: int
+    action_space: Space
+    observation_space: Space
+
+    @property
+    def discrete(self) -> bool:
+        return isinstance(self.action_space, Discrete)
+
+    @property
+    def obs_shape(self) -> tuple[int, ...]:
+        return self.observation_space.shape
+
+    @property
+    def action_dim(self) -> int:
+        return self.action_space.n if self.discrete else self.action_space.shape[0]
+
+    def reset(self, key: PRNGKey):
+        raise NotImplementedError
+
+    def step(self, key: PRNGKey, state, action: Array):
+        raise NotImplementedError
+
+    def sample_actions(self, key: PRNGKey) -> Array:
+        keys = jax.random.split(key, self.num_envs)
+        return jax.vmap(self.action_space.sample)(keys)
+
+    def success_rule(self, params=None) -> EpisodeRule | None:
+        """The envs' success rule (None: none), as `Env.success_rule`."""
+        return None
+
+    def endings(self, params=None):
+        """The envs' named endings (None: none), as `Env.endings`."""
+        return None
+
+    def make_renderer(self, params=None):
+        """None: a batch env's frames are its emulators' own, not drawn from a state."""
+        return None
+
+    @property
+    def has_success(self) -> bool:
+        return self.success_rule() is not None
+
+    def episode_success(self, ret, length, term, last) -> Array:
+        rule = self.success_rule()
+        return jnp.zeros_like(term) if rule is None else rule(ret, length, term, last)
+
+    def close(self) -> None:
+        """Release what the envs hold on the host (emulators, processes)."""

@@ -3,7 +3,7 @@ batch-level env of the trainer, stepped from inside the jitted loop through host
 
     python -m jaxrl.train --algo ddpg --env gym:BipedalWalker-v3 --num-envs 8
 
-`HostVecEnv` has the interface of `jaxrl.rollout.VecEnv`, so every agent's update function runs
+`HostVecEnv` is an `envs.core.BatchEnv`, so every agent's update function runs
 on it unchanged: each env step leaves the compiled program for a `jax.experimental.io_callback`
 into gymnasium (numpy on the host), so it is as slow as gymnasium itself — thousands, not
 millions, of steps per second — and one seed runs per process (the env is host state). Use it
@@ -22,7 +22,8 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from envs.core import Box, Discrete
+from envs.core import BatchEnv, Box, Discrete
+from envs.wrappers import count_episode
 
 PREFIX = "gym:"
 
@@ -53,13 +54,9 @@ def _space(space):
     raise ValueError(f"unsupported gymnasium space {space}; Discrete and Box work")
 
 
-class HostVecEnv:
-    """`num_envs` copies of a gymnasium env (`gymnasium.make_vec`), stepped by host callbacks."""
-
-    is_batch_env = True  # host state: the loop must not vmap it over seeds
-    masks_steps = False  # same-step auto-reset: every step is a transition
-    eval_epsilon = 0.0  # evaluation is greedy, as for our JAX envs
-    has_success = False
+class HostVecEnv(BatchEnv):
+    """`num_envs` copies of a gymnasium env (`gymnasium.make_vec`), stepped by host callbacks
+    (a batch env with host state: one seed per process; every step is a transition)."""
 
     def __init__(self, env_id: str, num_envs: int = 8, vectorization: str = "sync",
                  **make_kwargs):
@@ -82,9 +79,6 @@ class HostVecEnv:
         self.num_envs = num_envs
         self.action_space = _space(self.venv.single_action_space)
         self.observation_space = _space(self.venv.single_observation_space)
-        self.discrete = isinstance(self.action_space, Discrete)
-        self.obs_shape = self.observation_space.shape
-        self.action_dim = self.action_space.n if self.discrete else self.action_space.shape[0]
         spec = self.venv.spec
         limit = getattr(spec, "max_episode_steps", None) if spec else None
         self.max_steps_in_episode = int(limit or 1000)
@@ -112,9 +106,6 @@ class HostVecEnv:
                 np.asarray(term, bool), np.asarray(trunc, bool), final)
 
     # -- the VecEnv interface (traced) ----------------------------------------------------
-    def episode_success(self, ret, length, term, last):
-        return jnp.zeros_like(term)
-
     def reset(self, key):
         from jax.experimental import io_callback
 
@@ -132,16 +123,12 @@ class HostVecEnv:
         obs, reward, term, trunc, final = io_callback(
             self._host_step, self._step_shapes, action.astype(self._action_dtype), ordered=True)
         done = term | trunc
-        ep_return = state.episode_return + reward
-        ep_length = state.episode_length + 1
+        ep_return, ep_length, next_return, next_length = count_episode(
+            state.episode_return, state.episode_length, reward, done)
         info = {"final_obs": final, "episode_done": done, "episode_return": ep_return,
                 "episode_length": ep_length}
-        new = HostState(jnp.where(done, 0.0, ep_return), jnp.where(done, 0, ep_length))
+        new = HostState(next_return, next_length)
         return obs, new, reward, term, trunc, info
-
-    def sample_actions(self, key):
-        keys = jax.random.split(key, self.num_envs)
-        return jax.vmap(self.action_space.sample)(keys)
 
     def close(self):
         self.venv.close()

@@ -123,7 +123,7 @@ class GymEnv(_Keyed, gymnasium.Env):
         if self._renderer is None:
             from envs.render import Renderer
 
-            self._renderer = Renderer(self.env.id, self.params)
+            self._renderer = Renderer(self.env, self.params)
         return self._renderer(self._state)
 
 

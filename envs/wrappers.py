@@ -37,11 +37,33 @@ class Wrapper(Env):
     def step_no_reset(self, key, state, action, params=None):
         return self.env.step_no_reset(key, state, action, params)
 
+    def success_rule(self, params):
+        return self.env.success_rule(params)
+
+    def endings(self, params):
+        return self.env.endings(params)
+
+    def make_renderer(self, params):
+        return self.env.make_renderer(params)
+
     def __getattr__(self, name):
         # Reached only for attributes the wrapper lacks: delegate (e.g. `render`, `get_obs`).
         if name == "env":
             raise AttributeError(name)
         return getattr(self.env, name)
+
+
+def count_episode(episode_return, episode_length, reward, done, valid=None):
+    """The one place episodes are counted. Returns (return, length) of the episode so far,
+    including this step (the finished episode's totals where `done`), and (return, length) to
+    carry into the next step (0 where `done`). `valid` [N]: False on a step that is not a
+    transition (a batch env's reset step), which starts the count afresh at 0."""
+    ret = episode_return + reward
+    length = episode_length + 1
+    if valid is not None:
+        ret = jnp.where(valid, ret, 0.0)
+        length = jnp.where(valid, length, 0)
+    return ret, length, jnp.where(done, 0.0, ret), jnp.where(done, 0, length)
 
 
 @struct.dataclass
@@ -72,15 +94,13 @@ class EpisodeStats(Wrapper):
     @staticmethod
     def _count(state, obs, env_state, reward, terminated, truncated, info):
         done = terminated | truncated
-        ret = state.episode_return + reward
-        length = state.episode_length + 1
+        ret, length, next_ret, next_length = count_episode(
+            state.episode_return, state.episode_length, reward, done)
         info = dict(info)
         info["episode_done"] = done
         info["episode_return"] = ret
         info["episode_length"] = length
-        new_state = EpisodeStatsState(
-            env_state, jnp.where(done, 0.0, ret), jnp.where(done, 0, length)
-        )
+        new_state = EpisodeStatsState(env_state, next_ret, next_length)
         return obs, new_state, reward, terminated, truncated, info
 
 

@@ -9,9 +9,7 @@ training loop drives them all in jitted chunks.
     >>> trainer = jaxrl.loop.make_train(algo, num_seeds=4, updates_per_chunk=25)
 """
 
-from jaxrl._platform import avoid_cpu_deadlock as _avoid_cpu_deadlock
-
-_avoid_cpu_deadlock()
+import envs as _envs  # noqa: F401  (applies envs._platform's work-arounds first)
 
 from jaxrl import agents, distributions, losses, loop, networks, rollout  # noqa: F401
 from jaxrl.agents import a2c, ppo, reinforce  # noqa: F401
@@ -19,10 +17,14 @@ from jaxrl.agents import a2c, ppo, reinforce  # noqa: F401
 __version__ = "0.1.0"
 
 
+# Imported on first use: the run library and the evaluation (so that `python -m jaxrl.evaluate`
+# runs its module cleanly).
+_LAZY = ("config", "episodes", "evaluate", "flags", "run")
+
+
 def __getattr__(name):
-    # `jaxrl.evaluate` is imported on first use, so `python -m jaxrl.evaluate` runs it cleanly.
-    if name == "evaluate":
+    if name in _LAZY:
         import importlib
 
-        return importlib.import_module("jaxrl.evaluate")
+        return importlib.import_module(f"jaxrl.{name}")
     raise AttributeError(f"module 'jaxrl' has no attribute {name!r}")

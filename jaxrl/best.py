@@ -1,7 +1,7 @@
 """The best policy so far, per seed (`python -m jaxrl.train --keep-best`).
 
 Some agents peak and then fall back: A2C and A3C on LunarLander, DDPG on the continuous Mars
-lander (benchmarks/RESULTS.md). With `--keep-best`, each seed's training episodes of each chunk
+lander. With `--keep-best`, each seed's training episodes of each chunk
 are scored, and a seed whose chunk beats its best so far has its policy params
 (`algo.policy_params`: what `act` needs) copied to the host and written, with the scores, to
 RUN_DIR/best_policy.msgpack (atomically: a crash leaves the previous file). The end of the run

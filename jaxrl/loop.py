@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxrl.agents.common import Algorithm, hyperparams
+from jaxrl.algorithm import Algorithm, hyperparams
 from jaxrl.sharding import to_host
 
 # Metric names that are added over a chunk rather than averaged.

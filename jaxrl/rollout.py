@@ -13,29 +13,28 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from envs.core import Box, Discrete, Env, EnvParams
+from envs.core import BatchEnv, Box, Discrete, Env, EnvParams
 from envs.wrappers import ClipAction, EpisodeStats
-from jaxrl.success import success_fn
 
 
-class VecEnv:
-    """`num_envs` copies of `env` stepped together; every method is a pure function."""
+class VecEnv(BatchEnv):
+    """`num_envs` copies of a JAX `env` stepped together under vmap (a `BatchEnv` without host
+    state); every method is a pure function."""
+
+    host_state = False
 
     def __init__(self, env: Env, params: EnvParams, num_envs: int):
         self.env = EpisodeStats(ClipAction(env))
         self.params = params
         self.num_envs = num_envs
-        self.masks_steps = False  # every step is a transition (see envs.atari for one that is not)
         self.action_space = env.action_space(params)
         self.observation_space = env.observation_space(params)
-        self.discrete = isinstance(self.action_space, Discrete)
-        if not (self.discrete or isinstance(self.action_space, Box)):
+        if not isinstance(self.action_space, (Discrete, Box)):
             raise TypeError(f"unsupported action space {self.action_space}")
-        self.obs_shape = self.observation_space.shape
-        self.action_dim = self.action_space.n if self.discrete else self.action_space.shape[0]
-        rule = success_fn(getattr(env, "id", ""), params)
-        self.has_success = rule is not None
-        self.episode_success = rule or (lambda ret, length, term, last: jnp.zeros_like(term))
+        self._success_rule = env.success_rule(params)
+
+    def success_rule(self, params=None):
+        return self._success_rule
 
     def reset(self, key):
         keys = jax.random.split(key, self.num_envs)
@@ -45,15 +44,11 @@ class VecEnv:
         keys = jax.random.split(key, self.num_envs)
         return jax.vmap(self.env.step, in_axes=(0, 0, 0, None))(keys, state, action, self.params)
 
-    def sample_actions(self, key):
-        keys = jax.random.split(key, self.num_envs)
-        return jax.vmap(self.action_space.sample)(keys)
 
-
-def vec_env_for(env, params, num_envs: int):
-    """`VecEnv(env, params, num_envs)`, or `env` itself where it is already a batch-level env
+def vec_env_for(env, params, num_envs: int) -> BatchEnv:
+    """`VecEnv(env, params, num_envs)`, or `env` itself where it is already a batch env
     (such as `envs.atari.AtariVecEnv`, which steps its own pool of `num_envs` games)."""
-    if not getattr(env, "is_batch_env", False):
+    if not isinstance(env, BatchEnv):
         return VecEnv(env, params, num_envs)
     if env.num_envs != num_envs:
         raise ValueError(f"{env.id} was built with {env.num_envs} envs but the agent's config "
@@ -89,7 +84,7 @@ class EnvCarry:
 PolicyFn = Callable[[jax.Array, jax.Array], tuple[jax.Array, jax.Array]]
 
 
-def rollout(vec_env: VecEnv, policy_fn: PolicyFn, carry: EnvCarry, key, num_steps: int):
+def rollout(vec_env: BatchEnv, policy_fn: PolicyFn, carry: EnvCarry, key, num_steps: int):
     """Step `num_steps` times with `policy_fn`. Returns (carry, Transition [T, N, ...])."""
 
     def body(carry, key):

@@ -23,8 +23,8 @@ if _OWN_CACHE:
     # mismatch on this same machine): they would break the tests that a CLI prints one clean line.
     os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")
 
-# Before jax starts its CPU backend: see jaxrl/_platform.py.
-from jaxrl._platform import avoid_cpu_deadlock  # noqa: E402
+# Before jax starts its CPU backend: see envs/_platform.py.
+from envs._platform import avoid_cpu_deadlock  # noqa: E402
 
 avoid_cpu_deadlock()
 

@@ -88,7 +88,8 @@ def process_mode(address, index, out_dir):
     sharding.initialize(address, 2, int(index))
     import jax
 
-    from jaxrl.train import parse_args, train
+    from jaxrl.flags import parse_args
+    from jaxrl.run import train
 
     run, cfg, _ = parse_args(["--algo", "a2c", "--num-seeds", "2", "--devices", "all",
                               "--total-steps", "2048", "--chunk-updates", "4", "--num-envs", "4",

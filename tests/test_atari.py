@@ -164,7 +164,9 @@ def test_dqn_smoke_run_through_the_cli_stopped_by_time_and_resumed(tmp_path):
 
 @pytest.mark.parametrize("algo", ["a2c", "reinforce"])
 def test_on_policy_agents_run_on_atari_with_the_cnn_and_the_reset_step_masked(algo, tmp_path):
-    from jaxrl.train import main, parse_args, setup
+    from jaxrl.train import main
+    from jaxrl.flags import parse_args
+    from jaxrl.run import setup
 
     flags = ["--algo", algo, "--env", "ALE/Pong-v5", "--total-steps", "256", "--num-envs", "4",
              "--rollout-len", "16", "--eval-episodes", "1", "--chunk-updates", "4",

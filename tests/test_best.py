@@ -101,7 +101,8 @@ def test_keep_best_episodes_scores_each_chunk_by_greedy_episodes_of_its_own(tmp_
     # and the summary says how the chunks were scored.
     from jaxrl import evaluate
     from jaxrl.best import episode_scores
-    from jaxrl.train import parse_args, selection_key, setup, train
+    from jaxrl.flags import parse_args
+    from jaxrl.run import selection_key, setup, train
 
     run, cfg, _ = parse_args(["--algo", "a2c", "--env", "CartPole-v1", "--num-seeds", "2",
                               "--total-steps", "24000", "--chunk-updates", "50",

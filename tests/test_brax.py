@@ -97,7 +97,8 @@ def test_bad_backend_and_id_give_one_line_errors():
 
 
 def _greedy_return(algo, extra, total_steps, num_seeds=2):
-    from jaxrl.train import parse_args, train
+    from jaxrl.flags import parse_args
+    from jaxrl.run import train
 
     argv = ["--algo", algo, "--env", "brax-fast", "--env-param", "max_steps_in_episode=50",
             "--num-seeds", str(num_seeds), "--total-steps", str(total_steps), "--eval-episodes",

@@ -81,12 +81,12 @@ def test_a_gif_says_how_each_of_its_episodes_ended(tmp_path):
     env, params = envs.make("LunarLander-v3")
     for limit, want in ((1000, ["crashed", "crashed"]), (20, ["time_limit", "time_limit"])):
         path, ret, length, ends = save_episode_gif(
-            "LunarLander-v3", env, params.replace(max_steps_in_episode=limit), noop,
+            env, params.replace(max_steps_in_episode=limit), noop,
             jnp.zeros(1), 0, str(tmp_path / f"{limit}.gif"), jax.random.key(0), max_frames=4,
             episodes=2)
         assert ends == want, (limit, ends, ret, length)
         assert (length < limit) == (want[0] == "crashed")
     env, params = envs.make("CartPole-v1")
-    *_, ends = save_episode_gif("CartPole-v1", env, params, noop, jnp.zeros(1), 0,
+    *_, ends = save_episode_gif(env, params, noop, jnp.zeros(1), 0,
                                 str(tmp_path / "cp.gif"), jax.random.key(0), max_frames=4)
     assert ends is None

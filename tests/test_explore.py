@@ -101,7 +101,7 @@ def test_mu_is_static_not_a_swept_hyper_parameter():
     it restores from checkpoints written before it existed) and --sweep refuses it."""
     from jaxrl.agents.common import hyperparams
     from jaxrl.config import ConfigError, validate
-    from jaxrl.train import parse_args
+    from jaxrl.flags import parse_args
 
     assert "explore_mu" not in hyperparams(dqn.DQNConfig()) and "lr" in hyperparams(dqn.DQNConfig())
     for name, refused in (("explore_mu", True), ("lr", False)):

@@ -44,15 +44,15 @@ def test_dqn_beats_a_random_policy_on_each_lander(env_id, tmp_path):
     assert (tmp_path / f"{env_id}_dqn" / "metrics.csv").exists()
     # The script's run folder is a run folder: its config re-creates the run (for --config,
     # --resume and `python -m jaxrl.evaluate`).
-    from jaxrl.train import parse_args
+    from jaxrl.flags import parse_args
 
     run, cfg, _ = parse_args(["--config", str(tmp_path / f"{env_id}_dqn" / "config.json")])
     assert (run.algo, run.env, run.total_steps, cfg.num_envs) == ("dqn", env_id, 30_000, 8)
     assert (tmp_path / "landers.json").exists()
     assert row["eval_return_mean"] >= RANDOM_POLICY_RETURN[env_id] + MARGIN, row
     if env_id.startswith("MarsLander"):
-        # benchmarks/mars_rest.py reads the same run folder (a short look: its numbers are
-        # measured on trained agents in benchmarks/RESULTS.md).
+        # benchmarks/mars_rest.py reads the same run folder (a short look: its numbers mean
+        # something on trained agents only).
         out = tmp_path / "rest.json"
         rest = mars_rest.main([str(tmp_path / f"{env_id}_dqn"), "--episodes", "4", "--steps",
                                "20", "--json", str(out)])

@@ -237,7 +237,7 @@ def test_prioritized_replay_never_draws_a_reset_step():
     env, env_params = envs.make("CartPole-v1")
 
     class EnvZeroResets(VecEnv):
-        is_batch_env = True
+        host_state = True  # as a batch env with host state (Atari) would be
 
         def __init__(self):
             super().__init__(env, env_params, 4)

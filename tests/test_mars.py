@@ -15,7 +15,14 @@ import pytest
 import envs
 from envs.lander import mars, physics as ph
 from envs.lander.lunar_lander import scene_of, terrain_x
-from jaxrl.success import endings_fn, success_fn
+
+
+def success_fn(env_id, params):
+    return envs.make(env_id)[0].success_rule(params)
+
+
+def endings_fn(env_id, params):
+    return envs.make(env_id)[0].endings(params)
 
 # The fast solver mode keeps the CPU runs short; the invariants do not depend on it.
 FAST = dict(velocity_iterations=30, position_iterations=10)
@@ -144,7 +151,7 @@ def test_heuristic_lands_on_flat_ground_and_random_actions_almost_never_land():
     # NaN at any live step would reach the return through the shaping.
     assert np.isfinite(ret).all() and np.isfinite(np.asarray(obs)).all()
     assert length.sum() > 100_000, length.sum()
-    assert landed[h].mean() > 0.5, landed[h].mean()  # measured 0.785 (see RESULTS.md)
+    assert landed[h].mean() > 0.5, landed[h].mean()  # measured 0.785 (measured on the CPU)
     assert landed[r].mean() < 0.02 and ret[r].mean() < ret[h].mean() - 300  # measured 0 of 1000
     # Terminal rewards replace the shaping: +150 for a landing, -200 for a crash or leaving.
     np.testing.assert_array_equal(last[landed], 150.0)
@@ -423,7 +430,8 @@ def test_the_dqn_preset_observes_the_sleep_timer_unless_a_flag_says_otherwise(tm
     """Presets may set env params; the config file and the flags sit above them."""
     import json
 
-    from jaxrl.train import parse_args, resolved_config
+    from jaxrl.flags import parse_args
+    from jaxrl.run import resolved_config
 
     run, cfg, _ = parse_args(["--algo", "dqn", "--env", "MarsLander-v0"])
     assert run.env_params == {"observe_rest": True} and cfg.layer_norm

@@ -44,7 +44,8 @@ def test_gradients_do_not_reach_the_statistics():
 
 
 def test_ppo_with_normalised_observations_and_a_reward_scale_trains_and_evaluates(tmp_path):
-    from jaxrl.train import parse_args, train
+    from jaxrl.flags import parse_args
+    from jaxrl.run import train
 
     run, cfg, _ = parse_args(["--algo", "ppo", "--env", "Pendulum-v1", "--num-seeds", "2",
                               "--total-steps", "8192", "--normalize-obs", "--reward-scale",
@@ -61,7 +62,8 @@ def test_ddpg_folds_every_observation_and_acts_on_the_standardised_one():
     # TD3 is DDPG's `make` with other defaults: the same code path.
     from jaxrl.agents.common import obs_norm_apply
     from jaxrl.networks import DeterministicActor
-    from jaxrl.train import parse_args, setup, train
+    from jaxrl.flags import parse_args
+    from jaxrl.run import setup, train
 
     run, cfg, _ = parse_args(["--algo", "ddpg", "--env", "Pendulum-v1", "--num-seeds", "2",
                               "--total-steps", "1000", "--num-envs", "4", "--learning-starts",

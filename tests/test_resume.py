@@ -117,7 +117,7 @@ def test_an_injected_nan_stops_the_run_and_keeps_the_last_checkpoint(tmp_path, m
 
     from jaxrl.agents import a2c
     from jaxrl.config import RunConfig
-    from jaxrl.train import TrainingDiverged, train
+    from jaxrl.run import TrainingDiverged, train
 
     real_make = a2c.make
 

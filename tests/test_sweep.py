@@ -7,7 +7,7 @@ import numpy as np
 
 from jaxrl.agents import a2c
 from jaxrl.config import RunConfig
-from jaxrl.train import train
+from jaxrl.run import train
 
 SWEEP = {"lr": [1e-3, 3e-4], "gamma": [0.99, 0.9]}
 

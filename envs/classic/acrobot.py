@@ -6,6 +6,7 @@ import math
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from envs.core import Box, Discrete, Env, EnvParams, EnvState
@@ -132,3 +133,13 @@ class Acrobot(Env):
 
     def action_space(self, params):
         return Discrete(3)
+
+    def success_rule(self, params):
+        """The goal is reached (terminated) before the step limit."""
+        return lambda ret, length, term, last: term
+
+    def make_renderer(self, params):
+        from envs.render import GymRenderer
+
+        return GymRenderer(self.id, lambda s: np.array(
+            [s.theta1, s.theta2, s.dtheta1, s.dtheta2], np.float64))

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from envs.core import Box, Discrete, Env, EnvParams, EnvState
@@ -88,3 +89,13 @@ class CartPole(Env):
 
     def action_space(self, params):
         return Discrete(2)
+
+    def success_rule(self, params):
+        """The episode reaches the step limit (return 500 at the default limit)."""
+        return lambda ret, length, term, last: length >= params.max_steps_in_episode
+
+    def make_renderer(self, params):
+        from envs.render import GymRenderer
+
+        return GymRenderer(self.id, lambda s: np.array(
+            [s.x, s.x_dot, s.theta, s.theta_dot], np.float64))

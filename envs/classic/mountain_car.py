@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from envs.core import Box, Discrete, Env, EnvParams, EnvState
@@ -92,6 +93,14 @@ class MountainCar(Env):
     def action_space(self, params):
         return Discrete(3)
 
+    def success_rule(self, params):
+        """The flag is reached (terminated) before the step limit."""
+        return lambda ret, length, term, last: term
+
+    def make_renderer(self, params):
+        from envs.render import GymRenderer
+
+        return GymRenderer(self.id, lambda s: np.array([s.position, s.velocity], np.float64))
 
 class MountainCarContinuous(Env):
     """The continuous car: force in [-1, 1]; +100 at the goal, -0.1 * action^2 per step."""
@@ -127,3 +136,12 @@ class MountainCarContinuous(Env):
 
     def action_space(self, params):
         return Box(params.min_action, params.max_action, (1,), bounded=True)
+
+    def success_rule(self, params):
+        """The flag is reached (terminated) before the step limit."""
+        return lambda ret, length, term, last: term
+
+    def make_renderer(self, params):
+        from envs.render import GymRenderer
+
+        return GymRenderer(self.id, lambda s: np.array([s.position, s.velocity], np.float32))

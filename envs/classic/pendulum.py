@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from envs.core import Box, Env, EnvParams, EnvState
@@ -73,3 +74,18 @@ class Pendulum(Env):
 
     def action_space(self, params):
         return Box(-params.max_torque, params.max_torque, (1,), bounded=True)
+
+    def success_rule(self, params):
+        """Episode return >= -200."""
+        return lambda ret, length, term, last: ret >= -200.0
+
+    def make_renderer(self, params):
+        from envs.render import GymRenderer
+
+        def show_torque(unwrapped, action):
+            # The torque the env applies (it clips, as gymnasium stores `last_u` clipped).
+            torque = float(params.max_torque)
+            unwrapped.last_u = float(np.clip(np.asarray(action).reshape(-1)[0], -torque, torque))
+
+        return GymRenderer(self.id, lambda s: np.array([s.theta, s.theta_dot], np.float64),
+                           show_torque)

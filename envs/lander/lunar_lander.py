@@ -18,6 +18,7 @@ from flax import struct
 
 from envs.core import Box, Discrete, Env, EnvParams, EnvState
 from envs.lander import physics as ph
+from envs.lander.scene import scene_of, terrain_x
 
 static = functools.partial(struct.field, pytree_node=False)
 
@@ -34,7 +35,7 @@ class LunarLanderParams(EnvParams):
     side_engine_power: float = 0.6
     initial_random: float = 1000.0
     max_steps_in_episode: int = 1000
-    # Solver: Box2D's world.Step(1/50, 6*30, 2*30). 30/10 is a faster mode (see RESULTS.md).
+    # Solver: Box2D's world.Step(1/50, 6*30, 2*30). 30/10 is a faster mode (measured on the CPU).
     velocity_iterations: int = static(default=180)
     position_iterations: int = static(default=60)
     toi: bool = static(default=True)
@@ -84,21 +85,31 @@ class LunarLanderParams(EnvParams):
         return self.height / 4
 
 
-# The terminal rewards, paid instead of the step's shaping (jaxrl.success reads an episode's
-# ending from them).
+# The terminal rewards, paid instead of the step's shaping (`lander_endings` reads an
+# episode's ending from them).
 LANDING_BONUS, CRASH_PENALTY = 100.0, -100.0
-_SCENE_FIELDS = ("scale", "lander_poly", "leg_away", "leg_down", "leg_w", "leg_h", "leg_angle",
-                 "leg_limits", "leg_motor_speed", "leg_spring_torque", "hull_density",
-                 "leg_density", "leg_friction", "ground_friction")
 
 
-@functools.lru_cache(maxsize=32)
-def _scene(key: tuple) -> ph.Scene:
-    return ph.make_scene(type("G", (), dict(zip(_SCENE_FIELDS, key)))())
 
+def lander_endings(bonus, penalty, asleep_ending: bool) -> dict:
+    """How a lander's episode ended, `{name: rule}` (`envs.core.EpisodeRule`), from the fixed
+    reward every lander pays on its terminal step, so the final reward names the ending:
 
-def scene_of(params: LunarLanderParams) -> ph.Scene:
-    return _scene(tuple(getattr(params, f) for f in _SCENE_FIELDS))
+      landed          terminated with the landing bonus (`bonus`)
+      crashed         terminated with the crash penalty (`penalty`): hull contact, out of frame
+      asleep_off_flag (`asleep_ending`, Mars) came to rest, legs down or not, away from the flag
+      time_limit      still flying at the episode limit (a lander that hovers)
+    """
+    rules = {
+        "landed": lambda ret, length, term, last: term & (last == bonus),
+        "crashed": lambda ret, length, term, last: term & (last == penalty),
+        "asleep_off_flag": lambda ret, length, term, last:
+            term & (last != bonus) & (last != penalty),
+        "time_limit": lambda ret, length, term, last: ~term,
+    }
+    if not asleep_ending:
+        del rules["asleep_off_flag"]
+    return rules
 
 
 def _step_world(physics, terrain, force, torque, flags, params, contacts):
@@ -131,10 +142,6 @@ class LunarLanderState(EnvState):
     wind_idx: jax.Array
     torque_idx: jax.Array
     flag: jax.Array  # (2,) the landing target: the pad's centre (the Mars lander's flag)
-
-
-def terrain_x(params) -> jax.Array:
-    return jnp.linspace(0.0, params.width, params.chunks, dtype=jnp.float32)
 
 
 def smooth_terrain(heights, params):
@@ -188,6 +195,21 @@ class LunarLander(Env):
         if self.continuous:
             return Box(-1.0, 1.0, (2,), bounded=True)
         return Discrete(4)
+
+    # -- its rules and frames ------------------------------------------------------------------
+    def success_rule(self, params):
+        """Episode return >= 200 (gymnasium's reward_threshold)."""
+        return lambda ret, length, term, last: ret >= 200.0
+
+    def endings(self, params):
+        # LunarLander's rest is its landing (+100 wherever it rests): no third terminal ending.
+        return lander_endings(LANDING_BONUS, CRASH_PENALTY, asleep_ending=False)
+
+    def make_renderer(self, params):
+        from envs.lander import render
+        from envs.render import JaxRenderer
+
+        return JaxRenderer(lambda s, a: render.render(s, params, a))
 
     # -- random draws --------------------------------------------------------------------------
     def draw_reset(self, key, params):
@@ -339,20 +361,27 @@ class LunarLander(Env):
         return m_power, s_power, v, w
 
     def get_obs(self, state, params):
+        half_w = params.width / 2
+        target_y = params.helipad_y + params.leg_down / params.scale
+        return jnp.stack(self.spec_obs(state, params, half_w, target_y)).astype(jnp.float32)
+
+    def spec_obs(self, state, params, target_x, target_y) -> list:
+        """The spec's 8 observation numbers relative to the target point (x, y) in world units,
+        as a list (Mars appends its own): position, velocity, angle, angular velocity, legs."""
         scene = scene_of(params)
         b = state.physics.bodies
         px, py = ph.hull_origin(scene, b.c[0], b.a[0])
         half_w, half_h = params.width / 2, params.height / 2
-        return jnp.stack([
-            (px - half_w) / half_w,
-            (py - (params.helipad_y + params.leg_down / params.scale)) / half_h,
+        return [
+            (px - target_x) / half_w,
+            (py - target_y) / half_h,
             b.v[0, 0] * half_w / params.fps,
             b.v[0, 1] * half_h / params.fps,
             b.a[0],
             20.0 * b.w[0] / params.fps,
             state.legs_contact[0].astype(jnp.float32),
             state.legs_contact[1].astype(jnp.float32),
-        ]).astype(jnp.float32)
+        ]
 
 
 class LunarLanderContinuous(LunarLander):

@@ -46,6 +46,7 @@ from envs.lander.lunar_lander import (
     LunarLander,
     LunarLanderParams,
     LunarLanderState,
+    lander_endings,
     scene_of,
     terrain_x,
 )
@@ -53,7 +54,7 @@ from envs.lander.lunar_lander import heuristic as lunar_heuristic
 
 static = functools.partial(struct.field, pytree_node=False)
 # The spec's terminal rewards, paid instead of the step's reward (the params' defaults;
-# jaxrl.success reads an episode's ending from the params' values).
+# `MarsLander.endings` reads an episode's ending from the params' values).
 LANDING_BONUS, CRASH_PENALTY = 150.0, -200.0
 # |x - flag_x| in observation units (0.5 m): the landing rule's zone and the +0.5 zone.
 LANDING_ZONE = 0.05
@@ -100,7 +101,7 @@ class MarsLanderParams(LunarLanderParams):
     main_engine_cost: float = 0.05
     side_engine_cost: float = 0.001
     # The terminal rewards (the spec's +150 and -200). Other values change what an agent is
-    # trained on, not what counts as landed; jaxrl.success reads the endings from these. With
+    # trained on, not what counts as landed; `MarsLander.endings` reads them. With
     # gamma 0.99 a landing 250 steps away is worth (150 + 200) x 0.99^250 = 28 over a crash:
     # a larger gap asks for a more careful approach. Leaves: one compiled step for any value.
     landing_bonus: float = LANDING_BONUS
@@ -216,21 +217,24 @@ class MarsLander(LunarLander):
         x, track = move_flag(state.flag[0], state.flag_track, 1.0 / params.fps)
         return state.replace(flag=state.flag.at[0].set(x), flag_track=track)
 
+    def success_rule(self, params):
+        """Landed: the episode terminates with the landing bonus, which the env pays exactly
+        when its "landed" rule holds."""
+        return self.endings(params)["landed"]
+
+    def endings(self, params):
+        # As float32, the env's reward dtype: a final reward read back as a Python float (one
+        # recorded episode) then still equals a bonus like 150.1.
+        bonus, penalty = (jnp.asarray(x, jnp.float32)
+                          for x in (params.landing_bonus, params.crash_penalty))
+        return lander_endings(bonus, penalty, asleep_ending=True)
+
     def get_obs(self, state, params):
         scene = scene_of(params)
         b = state.physics.bodies
         px, py = ph.hull_origin(scene, b.c[0], b.a[0])
         half_w, half_h = params.width / 2, params.height / 2
-        obs = [
-            (px - state.flag[0]) / half_w,
-            (py - (state.flag[1] + params.rest_height)) / half_h,
-            b.v[0, 0] * half_w / params.fps,
-            b.v[0, 1] * half_h / params.fps,
-            b.a[0],
-            20.0 * b.w[0] / params.fps,
-            state.legs_contact[0].astype(jnp.float32),
-            state.legs_contact[1].astype(jnp.float32),
-        ]
+        obs = self.spec_obs(state, params, state.flag[0], state.flag[1] + params.rest_height)
         if params.lookahead:
             # Heights ahead in the direction of travel (toward the flag when hovering).
             direction = jnp.where(b.v[0, 0] >= 0, 1.0, -1.0)
@@ -286,7 +290,7 @@ class MarsLanderContinuous(MarsLander):
 
 # How far ahead of a moving flag the heuristic sets down (m): just inside the 0.5 m zone, so the
 # flag crosses the whole zone while the lander settles and its 0.5 s sleep timer runs. On flat
-# ground at 0.25 m/s: 62.5% of 200 landed, 55% at 0.25 m, 40% with none (benchmarks/RESULTS.md).
+# ground at 0.25 m/s: 62.5% of 200 landed, 55% at 0.25 m, 40% with none.
 LEAD = 0.45
 
 

@@ -11,7 +11,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from envs.lander import physics as ph
-from envs.lander.lunar_lander import scene_of, terrain_x
+from envs.lander.scene import scene_of, terrain_x
 
 # numpy constants: importing this module starts no JAX backend (jax.distributed needs that)
 FILL = np.array([128, 102, 230], np.uint8)

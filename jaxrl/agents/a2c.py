@@ -12,21 +12,22 @@ from __future__ import annotations
 import dataclasses
 
 import jax
-import jax.numpy as jnp
-from flax import struct
 
-from jaxrl import losses
 from jaxrl.agents.common import (
     ActorCritic,
-    Algorithm,
     apply_gradients,
     learning_rate,
     num_updates_for,
-    field,
-    hyperparams,
-    make_optimizer,
+    optimizer_fn,
 )
-from jaxrl.rollout import EnvCarry, Transition, VecEnv, episode_metrics, rollout, vec_env_for
+from jaxrl.agents.on_policy import (  # noqa: F401  (A2CState, advantages: this agent's names)
+    OnPolicyState as A2CState,
+    actor_critic_loss,
+    advantages,
+    init_state,
+)
+from jaxrl.algorithm import Algorithm, field, make_algorithm
+from jaxrl.rollout import episode_metrics, rollout, vec_env_for
 
 
 @dataclasses.dataclass(frozen=True)
@@ -39,56 +40,14 @@ class A2CConfig:
     anneal_lr: bool = field(False, "decay the learning rate linearly to 0 over the run")
     optimizer: str = field("adam", "adam, rmsprop or sgd")
     normalize_advantages: bool = field(False, "standardise advantages per batch")
-    lr: float = field(7e-4, "learning rate")
-    gamma: float = field(0.99, "discount factor")
-    reward_scale: float = field(1.0, "rewards are multiplied by this in the loss")
-    gae_lambda: float = field(1.0, "GAE lambda (1.0 = n-step returns)")
-    ent_coef: float = field(0.01, "entropy bonus coefficient")
-    vf_coef: float = field(0.5, "value loss coefficient")
-    max_grad_norm: float = field(0.5, "global gradient-norm clip")
-
-
-@struct.dataclass
-class A2CState:
-    params: dict
-    opt_state: object
-    env: EnvCarry
-    key: jax.Array
-    hp: dict
-    updates: jax.Array
-
-
-def init_state(ac: ActorCritic, vec_env: VecEnv, tx, config, key, hp=None) -> A2CState:
-    """The initial state of an on-policy actor-critic agent (A2C, PPO, REINFORCE)."""
-    hp = hyperparams(config) if hp is None else hp
-    k_net, k_env, key = jax.random.split(key, 3)
-    params = ac.init(k_net)
-    obs, env_state = vec_env.reset(k_env)
-    return A2CState(params, tx(hp).init(params), EnvCarry(env_state, obs), key, hp, jnp.int32(0))
-
-
-def advantages(ac: ActorCritic, params, traj: Transition, hp):
-    """GAE advantages and value targets of a trajectory [T, N] under the current value net."""
-    value_tm1 = ac.values(params, traj.obs)
-    value_t = ac.values(params, traj.next_obs)
-    discount = hp["gamma"] * (1.0 - traj.terminated)
-    cont = 1.0 - (traj.terminated | traj.truncated)
-    reward = traj.reward * hp.get("reward_scale", 1.0)
-    return losses.gae_advantages(reward, value_tm1, value_t, discount, cont, hp["gae_lambda"])
-
-
-def actor_critic_loss(ac: ActorCritic, params, traj, adv, targets, hp, normalize_adv=False,
-                      mask=None):
-    """A2C / A3C loss of one batch. Returns (loss, metrics). `mask` [T, N]: the steps that
-    count (a batch env's reset step, such as ale-py's after game over, does not)."""
-    if normalize_adv:
-        adv = losses.normalize(adv, mask)
-    dist = ac.dist(params, traj.obs)
-    pg = losses.policy_gradient_loss(dist.log_prob(traj.action), adv, mask)
-    vl = losses.value_loss(ac.values(params, traj.obs), targets, mask)
-    ent = -losses.entropy_loss(dist.entropy(), mask)
-    loss = pg + hp["vf_coef"] * vl - hp["ent_coef"] * ent
-    return loss, {"loss": loss, "policy_loss": pg, "value_loss": vl, "entropy": ent}
+    lr: float = field(7e-4, "learning rate", low=0.0, low_open=True)
+    gamma: float = field(0.99, "discount factor", low=0.0, low_open=True, high=1.0)
+    reward_scale: float = field(1.0, "rewards are multiplied by this in the loss",
+                                low=0.0, low_open=True)
+    gae_lambda: float = field(1.0, "GAE lambda (1.0 = n-step returns)", low=0.0, high=1.0)
+    ent_coef: float = field(0.01, "entropy bonus coefficient", low=0.0)
+    vf_coef: float = field(0.5, "value loss coefficient", low=0.0)
+    max_grad_norm: float = field(0.5, "global gradient-norm clip", low=0.0, low_open=True)
 
 
 def make(env, env_params, config: A2CConfig = A2CConfig(), total_steps: int | None = None) -> Algorithm:
@@ -96,8 +55,7 @@ def make(env, env_params, config: A2CConfig = A2CConfig(), total_steps: int | No
     ac = ActorCritic(vec_env, config.hidden, config.activation, config.normalize_obs)
     num_updates = num_updates_for(total_steps, config.num_envs * config.rollout_len)
 
-    def tx(hp):
-        return make_optimizer(config.optimizer, hp["max_grad_norm"])
+    tx = optimizer_fn(config)
 
     def init(key, hp=None):
         return init_state(ac, vec_env, tx, config, key, hp)
@@ -123,13 +81,6 @@ def make(env, env_params, config: A2CConfig = A2CConfig(), total_steps: int | No
         )
         return state, metrics
 
-    return Algorithm(
-        name="a2c",
-        config=config,
-        init=init,
-        update=update,
-        act=ac.act,
-        policy_params=lambda state: state.params,
-        steps_per_update=config.num_envs * config.rollout_len,
-        vmap_seeds=not getattr(vec_env, "is_batch_env", False),
-    )
+    return make_algorithm("a2c", config, vec_env, init=init, update=update, act=ac.act,
+                          policy_params=lambda state: state.params,
+                          steps_per_update=config.num_envs * config.rollout_len)

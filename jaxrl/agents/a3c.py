@@ -30,17 +30,15 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from jaxrl.agents.a2c import actor_critic_loss, advantages
 from jaxrl.agents.common import (
     ActorCritic,
-    Algorithm,
     apply_gradients,
-    field,
-    hyperparams,
     learning_rate,
-    make_optimizer,
     num_updates_for,
+    optimizer_fn,
 )
+from jaxrl.agents.on_policy import actor_critic_loss, advantages
+from jaxrl.algorithm import Algorithm, field, hyperparams, make_algorithm
 from jaxrl.rollout import (
     ORDER_METRICS,
     EnvCarry,
@@ -65,14 +63,17 @@ class A3CConfig:
     hidden: tuple[int, ...] = field((64, 64), "hidden layer widths of both networks")
     activation: str = field("tanh", "activation: tanh, relu, elu, gelu or silu")
     normalize_advantages: bool = field(False, "standardise advantages per actor batch")
-    lr: float = field(7e-4, "learning rate")
+    lr: float = field(7e-4, "learning rate", low=0.0, low_open=True)
     anneal_lr: bool = field(False, "decay the learning rate linearly to 0 over the run's pushes")
-    gamma: float = field(0.99, "discount factor")
-    reward_scale: float = field(1.0, "rewards are multiplied by this in the loss")
-    gae_lambda: float = field(1.0, "GAE lambda (1.0 = the paper's n-step returns)")
-    ent_coef: float = field(0.01, "entropy bonus coefficient")
-    vf_coef: float = field(0.5, "value loss coefficient")
-    max_grad_norm: float = field(0.5, "global gradient-norm clip of each push")
+    gamma: float = field(0.99, "discount factor", low=0.0, low_open=True, high=1.0)
+    reward_scale: float = field(1.0, "rewards are multiplied by this in the loss",
+                                low=0.0, low_open=True)
+    gae_lambda: float = field(1.0, "GAE lambda (1.0 = the paper's n-step returns)",
+                              low=0.0, high=1.0)
+    ent_coef: float = field(0.01, "entropy bonus coefficient", low=0.0)
+    vf_coef: float = field(0.5, "value loss coefficient", low=0.0)
+    max_grad_norm: float = field(0.5, "global gradient-norm clip of each push",
+                                 low=0.0, low_open=True)
 
 
 @struct.dataclass
@@ -107,8 +108,7 @@ def make(env, env_params, config: A3CConfig = A3CConfig(), total_steps: int | No
     num_rounds = num_updates_for(total_steps, K * config.envs_per_actor * config.t_max)
     num_pushes = None if num_rounds is None else num_rounds * K
 
-    def tx(hp):
-        return make_optimizer(config.optimizer, hp["max_grad_norm"])
+    tx = optimizer_fn(config)
 
     def init(key, hp=None):
         hp = hyperparams(config) if hp is None else hp
@@ -214,12 +214,6 @@ def make(env, env_params, config: A3CConfig = A3CConfig(), total_steps: int | No
         )
         return state, out
 
-    return Algorithm(
-        name="a3c",
-        config=config,
-        init=init,
-        update=update,
-        act=ac.act,
-        policy_params=lambda state: state.params,
-        steps_per_update=K * config.envs_per_actor * config.t_max,
-    )
+    return make_algorithm("a3c", config, vec_env, init=init, update=update, act=ac.act,
+                          policy_params=lambda state: state.params,
+                          steps_per_update=K * config.envs_per_actor * config.t_max)

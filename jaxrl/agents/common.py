@@ -1,56 +1,17 @@
-"""What the agents share: configs whose float fields are hyper-parameter leaves, the Algorithm
-record every agent returns, optimizers with a traced learning rate, replay minibatches (one-step
+"""What the agents share: optimizers with a traced learning rate, replay minibatches (one-step
 or n-step, uniform or by priority), and the actor-critic pair."""
 
 from __future__ import annotations
 
-import dataclasses
-from collections.abc import Callable
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import optax
 
 from jaxrl import losses, replay
+from jaxrl.algorithm import Algorithm, field, hyperparams, make_algorithm  # noqa: F401
 from jaxrl.networks import PolicyNet, ValueNet
-
-
-def field(default, help: str, static: bool = False, **kw):
-    """A config field with its `--help` text. `static`: a float that shapes the program (what
-    state it keeps), so it is not a traced hyper-parameter and cannot be swept."""
-    return dataclasses.field(default=default, metadata={"help": help, "static": static}, **kw)
-
-
-def hyperparams(config) -> dict[str, jax.Array]:
-    """The float fields of a config, less the static ones: they live in the training state as
-    pytree leaves, so runs can be vmapped over them (a sweep compiles once). Everything else is
-    static."""
-    return {
-        f.name: jnp.float32(getattr(config, f.name))
-        for f in dataclasses.fields(config)
-        if isinstance(getattr(config, f.name), float) and not f.metadata.get("static")
-    }
-
-
-@dataclasses.dataclass(frozen=True)
-class Algorithm:
-    """An agent as pure functions; the loop drives it and knows nothing else about it.
-
-    init(key, hp=None) -> state             hp: a dict of float leaves (defaults from the config)
-    update(state) -> (state, metrics)        one iteration: act in num_envs envs, learn
-    act(params, obs, key, greedy) -> action  obs: [*obs_shape] (vmap for batches)
-    policy_params(state) -> params           what `act` needs, for evaluation and export
-    """
-
-    name: str
-    config: Any
-    init: Callable
-    update: Callable
-    act: Callable
-    policy_params: Callable
-    steps_per_update: int  # env steps of one `update` (all envs together)
-    vmap_seeds: bool = True  # False where the env is a batch-level env with host state (Atari)
 
 
 OPTIMIZERS = ("adam", "rmsprop", "sgd")
@@ -68,6 +29,13 @@ def make_optimizer(name: str, max_grad_norm, eps: float = 1e-5) -> optax.Gradien
     else:
         raise ValueError(f"unknown optimizer {name!r}; choose {', '.join(OPTIMIZERS)}")
     return optax.chain(optax.clip_by_global_norm(max_grad_norm), direction)
+
+
+def optimizer_fn(config, name: str | None = None):
+    """`tx(hp)`: the config's optimizer (its `optimizer` field, else `name`, else Adam) with
+    the gradient clip `hp["max_grad_norm"]`, a traced hyper-parameter."""
+    name = name or getattr(config, "optimizer", "adam")
+    return lambda hp: make_optimizer(name, hp["max_grad_norm"])
 
 
 def learning_rate(lr, updates, num_updates: int | None, anneal: bool):

@@ -22,17 +22,15 @@ from flax import struct
 
 from jaxrl import losses, replay
 from jaxrl.agents.common import (
-    Algorithm,
     apply_gradients,
-    field,
-    hyperparams,
-    make_optimizer,
     obs_norm_apply,
     obs_norm_fold,
     obs_norm_init,
+    optimizer_fn,
     replay_batch,
     replay_plan,
 )
+from jaxrl.algorithm import Algorithm, field, hyperparams, make_algorithm
 from jaxrl.networks import DeterministicActor, QCritic
 from jaxrl.rollout import EnvCarry, episode_metrics, rollout, vec_env_for
 
@@ -49,15 +47,16 @@ class DDPGConfig:
     hidden: tuple[int, ...] = field((256, 256), "hidden layer widths of actor and critic")
     activation: str = field("relu", "activation: tanh, relu, elu, gelu or silu")
     noise: str = field("gaussian", "exploration noise: gaussian or ou")
-    actor_lr: float = field(1e-3, "actor learning rate")
-    critic_lr: float = field(1e-3, "critic learning rate")
-    gamma: float = field(0.99, "discount factor")
+    actor_lr: float = field(1e-3, "actor learning rate", low=0.0, low_open=True)
+    critic_lr: float = field(1e-3, "critic learning rate", low=0.0, low_open=True)
+    gamma: float = field(0.99, "discount factor", low=0.0, low_open=True, high=1.0)
     n_step: int = field(1, "n-step TD targets: sum up to n rewards of one env, then bootstrap "
                            "(the buffer rounds up to a multiple of num_envs)")
-    tau: float = field(0.005, "Polyak coefficient of the target networks")
-    exploration_noise: float = field(0.1, "noise std as a fraction of the half action range")
+    tau: float = field(0.005, "Polyak coefficient of the target networks", low=0.0, high=1.0)
+    exploration_noise: float = field(0.1, "noise std as a fraction of the half action range",
+                                     low=0.0)
     ou_theta: float = field(0.15, "OU mean reversion (noise=ou)")
-    max_grad_norm: float = field(10.0, "global gradient-norm clip")
+    max_grad_norm: float = field(10.0, "global gradient-norm clip", low=0.0, low_open=True)
     normalize_obs: bool = field(False, "standardise observations by running statistics (kept "
                                 "in the state; the replay keeps raw observations)")
     unroll_gradient_steps: bool = field(False, "the gradient steps of an update as straight-line "
@@ -67,7 +66,7 @@ class DDPGConfig:
     twin_critics: bool = field(False, "two critics; targets take their minimum (TD3)")
     policy_delay: int = field(1, "critic steps per actor and target update (TD3: 2)")
     target_noise: float = field(0.0, "std of the target action's smoothing noise, fraction of "
-                                "the half range (TD3: 0.2)")
+                                "the half range (TD3: 0.2)", low=0.0)
     target_noise_clip: float = field(0.5, "clip of the smoothing noise, fraction of the half range")
 
 
@@ -140,8 +139,7 @@ def make(env, env_params, config: DDPGConfig = DDPGConfig(), total_steps: int | 
         raise ValueError(f"policy_delay must be at least 1, got {config.policy_delay}")
     plan = replay_plan(config)
 
-    def tx(hp):
-        return make_optimizer("adam", hp["max_grad_norm"])
+    tx = optimizer_fn(config, "adam")
 
     def norm(stats, obs):  # identity unless normalize_obs
         return obs_norm_apply(stats, obs) if config.normalize_obs else obs
@@ -260,13 +258,5 @@ def make(env, env_params, config: DDPGConfig = DDPGConfig(), total_steps: int | 
         metrics.update(episode_metrics(traj))
         return state.replace(updates=state.updates + 1), metrics
 
-    return Algorithm(
-        name="ddpg",
-        config=config,
-        init=init,
-        update=update,
-        act=act,
-        policy_params=policy_params,
-        steps_per_update=config.num_envs,
-        vmap_seeds=not getattr(vec_env, "is_batch_env", False),
-    )
+    return make_algorithm("ddpg", config, vec_env, init=init, update=update, act=act,
+                          policy_params=policy_params, steps_per_update=config.num_envs)

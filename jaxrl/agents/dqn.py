@@ -30,17 +30,15 @@ from flax import struct
 
 from jaxrl import losses, replay
 from jaxrl.agents.common import (
-    Algorithm,
     apply_gradients,
-    field,
-    hyperparams,
     learning_rate,
-    make_optimizer,
     num_updates_for,
+    optimizer_fn,
     prioritized_batch,
     replay_batch,
     replay_plan,
 )
+from jaxrl.algorithm import Algorithm, field, hyperparams, make_algorithm
 from jaxrl.networks import NatureCNN, QNet
 from jaxrl.rollout import EnvCarry, episode_metrics, rollout, vec_env_for
 
@@ -69,22 +67,25 @@ class DQNConfig:
     priority_beta: float = field(0.4, "prioritized replay: importance-sampling exponent at the "
                                       "start, annealed linearly to 1 over the run", static=True)
     exploration_steps: int = field(0, "env steps (per seed) of epsilon decay; 0 = use the fraction")
-    lr: float = field(1e-3, "learning rate")
+    lr: float = field(1e-3, "learning rate", low=0.0, low_open=True)
     anneal_lr: bool = field(False, "decay the learning rate linearly to 0 over the run's updates")
-    gamma: float = field(0.99, "discount factor")
+    gamma: float = field(0.99, "discount factor", low=0.0, low_open=True, high=1.0)
     reward_scale: float = field(1.0, "rewards are multiplied by this in the TD target (Q-values "
-                                     "are then in scaled units; the greedy policy is not)")
+                                     "are then in scaled units; the greedy policy is not)",
+                                low=0.0, low_open=True)
     n_step: int = field(1, "n-step TD targets: sum up to n rewards of one env, then bootstrap "
                            "(the buffer rounds up to a multiple of num_envs)")
-    tau: float = field(1.0, "target update: 1 = hard copy every period, < 1 = Polyak every update")
-    eps_start: float = field(1.0, "initial epsilon")
-    eps_end: float = field(0.05, "final epsilon")
+    tau: float = field(1.0, "target update: 1 = hard copy every period, < 1 = Polyak every update",
+                       low=0.0, high=1.0)
+    eps_start: float = field(1.0, "initial epsilon", low=0.0, high=1.0)
+    eps_end: float = field(0.05, "final epsilon", low=0.0, high=1.0)
     explore_mu: float = field(0.0, "temporally-extended epsilon-greedy (Dabney et al. 2021): an "
                                    "exploratory action is repeated for n steps, P(n >= k) = "
                                    "k^(1 - mu), capped at 10,000; 0 = one step (plain "
                                    "epsilon-greedy); the paper's mu is 2", static=True)
-    exploration_fraction: float = field(0.2, "fraction of the run over which epsilon decays")
-    max_grad_norm: float = field(10.0, "global gradient-norm clip")
+    exploration_fraction: float = field(0.2, "fraction of the run over which epsilon decays",
+                                        low=0.0, high=1.0)
+    max_grad_norm: float = field(10.0, "global gradient-norm clip", low=0.0, low_open=True)
     stacked_forward: bool = field(False, "MLP nets: all Q-values of a TD step in one vmapped "
                                          "forward pass (fewer kernels, yet slower on an H100: "
                                          "1.03e6 against 1.08e6 steps/s at rejax's config)")
@@ -260,8 +261,7 @@ def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | No
     budget = float(total_steps or 100_000)
     num_updates = num_updates_for(total_steps, config.num_envs)
 
-    def tx(hp):
-        return make_optimizer("adam", hp["max_grad_norm"])
+    tx = optimizer_fn(config, "adam")
 
     def target_q_values(target_params, next_obs):
         """[G, B, A] target Q-values of G minibatches in one pass (`fused_forward`), or None."""
@@ -384,13 +384,6 @@ def make(env, env_params, config: DQNConfig = DQNConfig(), total_steps: int | No
                    **episode_metrics(traj)}
         return state.replace(target_params=target, updates=updates), metrics
 
-    return Algorithm(
-        name="dqn",
-        config=config,
-        init=init,
-        update=update,
-        act=act,
-        policy_params=lambda state: state.params,
-        steps_per_update=config.num_envs,
-        vmap_seeds=not getattr(vec_env, "is_batch_env", False),
-    )
+    return make_algorithm("dqn", config, vec_env, init=init, update=update, act=act,
+                          policy_params=lambda state: state.params,
+                          steps_per_update=config.num_envs)

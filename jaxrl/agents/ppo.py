@@ -14,16 +14,15 @@ import jax
 import jax.numpy as jnp
 
 from jaxrl import losses
-from jaxrl.agents.a2c import advantages, init_state
 from jaxrl.agents.common import (
     ActorCritic,
-    Algorithm,
     apply_gradients,
     learning_rate,
     num_updates_for,
-    field,
-    make_optimizer,
+    optimizer_fn,
 )
+from jaxrl.agents.on_policy import advantages, init_state
+from jaxrl.algorithm import Algorithm, field, make_algorithm
 from jaxrl.rollout import episode_metrics, rollout, vec_env_for
 
 
@@ -37,14 +36,15 @@ class PPOConfig:
     activation: str = field("tanh", "activation: tanh, relu, elu, gelu or silu")
     normalize_obs: bool = field(False, "standardise observations by running statistics")
     anneal_lr: bool = field(False, "decay the learning rate linearly to 0 over the run")
-    lr: float = field(2.5e-3, "learning rate")
-    gamma: float = field(0.99, "discount factor")
-    reward_scale: float = field(1.0, "rewards are multiplied by this in the loss")
-    gae_lambda: float = field(0.95, "GAE lambda")
-    clip_eps: float = field(0.2, "surrogate clipping range")
-    ent_coef: float = field(0.01, "entropy bonus coefficient")
-    vf_coef: float = field(0.5, "value loss coefficient")
-    max_grad_norm: float = field(0.5, "global gradient-norm clip")
+    lr: float = field(2.5e-3, "learning rate", low=0.0, low_open=True)
+    gamma: float = field(0.99, "discount factor", low=0.0, low_open=True, high=1.0)
+    reward_scale: float = field(1.0, "rewards are multiplied by this in the loss",
+                                low=0.0, low_open=True)
+    gae_lambda: float = field(0.95, "GAE lambda", low=0.0, high=1.0)
+    clip_eps: float = field(0.2, "surrogate clipping range", low=0.0)
+    ent_coef: float = field(0.01, "entropy bonus coefficient", low=0.0)
+    vf_coef: float = field(0.5, "value loss coefficient", low=0.0)
+    max_grad_norm: float = field(0.5, "global gradient-norm clip", low=0.0, low_open=True)
 
 
 def ppo_loss(ac, params, batch, adv, targets, hp):
@@ -72,8 +72,7 @@ def make(env, env_params, config: PPOConfig = PPOConfig(), total_steps: int | No
             f"({config.num_minibatches})"
         )
 
-    def tx(hp):
-        return make_optimizer("adam", hp["max_grad_norm"])
+    tx = optimizer_fn(config, "adam")
 
     def init(key, hp=None):
         return init_state(ac, vec_env, tx, config, key, hp)
@@ -111,13 +110,6 @@ def make(env, env_params, config: PPOConfig = PPOConfig(), total_steps: int | No
         )
         return state, metrics
 
-    return Algorithm(
-        name="ppo",
-        config=config,
-        init=init,
-        update=update,
-        act=ac.act,
-        policy_params=lambda state: state.params,
-        steps_per_update=batch_size,
-        vmap_seeds=not getattr(vec_env, "is_batch_env", False),
-    )
+    return make_algorithm("ppo", config, vec_env, init=init, update=update, act=ac.act,
+                          policy_params=lambda state: state.params,
+                          steps_per_update=batch_size)

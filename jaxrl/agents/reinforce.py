@@ -16,7 +16,7 @@ steps, where `limit` is the env's episode limit. Each of them must end inside th
 which of them count depends only on when they start, never on how long they last. At
 `rollout_len == limit` that is each env's first episode, the textbook batch of whole episodes; a
 longer window loses fewer of its steps (those after the last counted episode ends). Measured
-(CPU, 2 seeds, benchmarks/RESULTS.md): on LunarLander-v3 the biased windows learn faster (the
+(CPU, 2 seeds): on LunarLander-v3 the biased windows learn faster (the
 short episodes they keep are the landings and crashes); on MarsLander-v0, where agents learn to
 hover to the limit, episodic batches landed 21 of 50 in one seed, 2,000-step windows run on 8.
 
@@ -33,16 +33,15 @@ import jax
 import jax.numpy as jnp
 
 from jaxrl import losses
-from jaxrl.agents.a2c import init_state
 from jaxrl.agents.common import (
     ActorCritic,
-    Algorithm,
     apply_gradients,
-    field,
     learning_rate,
-    make_optimizer,
     num_updates_for,
+    optimizer_fn,
 )
+from jaxrl.agents.on_policy import init_state
+from jaxrl.algorithm import Algorithm, field, make_algorithm
 from jaxrl.rollout import EnvCarry, Transition, episode_metrics, rollout, vec_env_for
 
 BASELINES = ("value", "mean", "none")
@@ -60,11 +59,11 @@ class ReinforceConfig:
     hidden: tuple[int, ...] = field((64, 64), "hidden layer widths")
     activation: str = field("tanh", "activation: tanh, relu, elu, gelu or silu")
     anneal_lr: bool = field(False, "decay the learning rate linearly to 0 over the run")
-    lr: float = field(3e-3, "learning rate")
-    gamma: float = field(0.99, "discount factor")
-    ent_coef: float = field(0.0, "entropy bonus coefficient")
-    vf_coef: float = field(0.5, "value loss coefficient (baseline=value)")
-    max_grad_norm: float = field(1.0, "global gradient-norm clip")
+    lr: float = field(3e-3, "learning rate", low=0.0, low_open=True)
+    gamma: float = field(0.99, "discount factor", low=0.0, low_open=True, high=1.0)
+    ent_coef: float = field(0.0, "entropy bonus coefficient", low=0.0)
+    vf_coef: float = field(0.5, "value loss coefficient (baseline=value)", low=0.0)
+    max_grad_norm: float = field(1.0, "global gradient-norm clip", low=0.0, low_open=True)
     zero_means_unset: ClassVar[tuple[str, ...]] = ("rollout_len",)  # 0: the episode limit
 
 
@@ -131,8 +130,7 @@ def make(env, env_params, config: ReinforceConfig = ReinforceConfig(),
     ac = ActorCritic(vec_env, config.hidden, config.activation)
     num_updates = num_updates_for(total_steps, config.num_envs * rollout_len)
 
-    def tx(hp):
-        return make_optimizer("adam", hp["max_grad_norm"])
+    tx = optimizer_fn(config, "adam")
 
     def init(key, hp=None):
         return init_state(ac, vec_env, tx, config, key, hp)
@@ -165,13 +163,6 @@ def make(env, env_params, config: ReinforceConfig = ReinforceConfig(),
         )
         return state, metrics
 
-    return Algorithm(
-        name="reinforce",
-        config=config,
-        init=init,
-        update=update,
-        act=ac.act,
-        policy_params=lambda state: state.params,
-        steps_per_update=config.num_envs * rollout_len,
-        vmap_seeds=not getattr(vec_env, "is_batch_env", False),
-    )
+    return make_algorithm("reinforce", config, vec_env, init=init, update=update,
+                          act=ac.act, policy_params=lambda state: state.params,
+                          steps_per_update=config.num_envs * rollout_len)

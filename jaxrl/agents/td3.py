@@ -9,7 +9,7 @@ from __future__ import annotations
 import dataclasses
 
 from jaxrl.agents import ddpg
-from jaxrl.agents.common import Algorithm, field
+from jaxrl.algorithm import Algorithm, field
 
 
 @dataclasses.dataclass(frozen=True)
@@ -17,7 +17,7 @@ class TD3Config(ddpg.DDPGConfig):
     twin_critics: bool = field(True, "two critics; targets take their minimum")
     policy_delay: int = field(2, "critic steps per actor and target update")
     target_noise: float = field(0.2, "std of the target action's smoothing noise, fraction of "
-                                "the half range")
+                                "the half range", low=0.0)
     target_noise_clip: float = field(0.5, "clip of the smoothing noise, fraction of the half range")
 
 

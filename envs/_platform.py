@@ -1,4 +1,4 @@
-"""Work-arounds for the platform, applied once when jaxrl (or envs) is imported."""
+"""Work-arounds for the platform, applied once when envs (and so jaxrl) is imported."""
 
 from __future__ import annotations
 

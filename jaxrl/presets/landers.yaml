@@ -1,0 +1,97 @@
+# Tuned settings for the landers (set for a GPU run of 5 minutes on LunarLander, 10 on Mars, 8 seeds).
+# Per env id and algorithm: env steps per seed (total_steps), hyper-parameters, env_params.
+# Flags and --config override them; `python -m jaxrl.train --algo A --env E --help` shows
+# the values a run will use. What each reached, with its command: docs/results.md.
+LunarLander-v3:
+  dqn:
+    total_steps: 300000
+    num_envs: 16
+    gradient_steps: 4
+    batch_size: 256
+    target_update_period: 16
+    lr: 0.00063
+    hidden: [256, 256]
+    exploration_fraction: 0.12
+    eps_end: 0.1
+  a2c:
+    total_steps: 10000000
+    num_envs: 256
+    rollout_len: 8
+    gae_lambda: 0.95
+    normalize_advantages: true
+    lr: 0.001
+    anneal_lr: true
+    ent_coef: 0.01
+  a3c:
+    total_steps: 5000000
+    num_actors: 16
+    envs_per_actor: 4
+    t_max: 16
+    gae_lambda: 0.95
+    normalize_advantages: true
+    optimizer: adam
+    lr: 0.0005
+  reinforce:
+    total_steps: 12000000
+    num_envs: 256
+    rollout_len: 500
+    lr: 0.01
+    ent_coef: 0.0
+LunarLanderContinuous-v3:
+  ddpg:
+    total_steps: 300000
+    num_envs: 16
+    gradient_steps: 8
+    batch_size: 256
+    buffer_size: 300000
+    learning_starts: 10000
+    hidden: [400, 300]
+    exploration_noise: 0.1
+MarsLander-v0:
+  dqn:
+    total_steps: 1000000
+    num_envs: 16
+    gradient_steps: 4
+    batch_size: 256
+    target_update_period: 16
+    lr: 0.00063
+    hidden: [256, 256]
+    exploration_fraction: 0.1
+    eps_end: 0.02
+    layer_norm: true
+    env_params: {observe_rest: true}
+  a2c:
+    total_steps: 16000000
+    num_envs: 256
+    rollout_len: 8
+    gae_lambda: 0.95
+    normalize_advantages: true
+    lr: 0.001
+    anneal_lr: true
+    ent_coef: 0.01
+  a3c:
+    total_steps: 10000000
+    num_actors: 16
+    envs_per_actor: 4
+    t_max: 16
+    gae_lambda: 0.95
+    normalize_advantages: true
+    optimizer: adam
+    lr: 0.0005
+  reinforce:
+    total_steps: 20000000
+    num_envs: 256
+    rollout_len: 1000
+    lr: 0.024
+    ent_coef: 0.0
+    episodic: true
+MarsLanderContinuous-v0:
+  ddpg:
+    total_steps: 1000000
+    num_envs: 16
+    gradient_steps: 8
+    batch_size: 256
+    buffer_size: 300000
+    learning_starts: 10000
+    hidden: [400, 300]
+    exploration_noise: 0.1

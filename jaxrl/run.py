@@ -1,0 +1,406 @@
+"""A run as a library call: set up the env and algorithm once, restore, shard, compile, train
+with callbacks between chunks, evaluate, and write the run folder and its summary.
+
+    from jaxrl.flags import parse_args
+    from jaxrl.run import train
+    run, algo_cfg, _ = parse_args(["--algo", "ppo", "--env", "CartPole-v1", "--num-seeds", "4"])
+    summary = train(run, algo_cfg, out_dir="runs/ppo")   # summary["eval_return_per_seed"] ...
+
+`python -m jaxrl.train` is this module behind a command line; `python -m jaxrl.evaluate` and the
+benchmarks call it too.
+"""
+
+from __future__ import annotations
+
+import datetime
+import dataclasses
+import json
+import os
+import time
+
+from envs.core import BatchEnv
+from jaxrl.config import ConfigError, RunConfig, algo_module, make_env
+
+# The PRNG seed offsets of the final evaluation's episodes and of --keep-best-episodes' per-chunk
+# episodes (folded with the chunk index): the choice never plays a test episode.
+EVAL_KEY_OFFSET = 1_000_003
+SELECT_KEY_OFFSET = 2_000_003
+
+
+def resolved_config(run: RunConfig, algo_cfg) -> dict:
+    d = dataclasses.asdict(run)
+    d["algo_config"] = dataclasses.asdict(algo_cfg)
+    return d
+
+
+def write_config(out_dir: str, run: RunConfig, algo_cfg) -> None:
+    """config.json, written whole or not at all: what `--config`, `--resume` and
+    `python -m jaxrl.evaluate` read back."""
+    os.makedirs(out_dir, exist_ok=True)
+    tmp = os.path.join(out_dir, "config.json.tmp")
+    with open(tmp, "w") as f:
+        json.dump(resolved_config(run, algo_cfg), f, indent=2)
+    os.replace(tmp, os.path.join(out_dir, "config.json"))
+
+
+def prepare_out_dir(run: RunConfig) -> str:
+    out = run.out or os.path.join(
+        "runs", f"{run.env.replace('/', '-').replace(':', '-')}_{run.algo}_"
+                f"{datetime.datetime.now():%Y%m%d-%H%M%S}"
+    )
+    if os.path.exists(os.path.join(out, "config.json")):
+        raise ConfigError(f"{out} already holds a run; choose another --out")
+    parent = os.path.dirname(os.path.abspath(out))
+    probe = parent
+    while not os.path.exists(probe):
+        probe = os.path.dirname(probe)
+    if not os.access(probe, os.W_OK):
+        raise ConfigError(f"cannot write to {out}: {probe} is not writable")
+    return out
+
+
+class TrainingDiverged(RuntimeError):
+    """A non-finite metric or parameter; the message names the chunk and what went bad."""
+
+
+def non_finite_guard(algo, ckpt_dir):
+    """A chunk callback that stops the run at the first non-finite metric or parameter."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from jaxrl import checkpoint
+
+    all_finite = jax.jit(lambda p: jnp.all(jnp.stack(
+        [jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(p)])))
+
+    def check(info, states):
+        bad = None
+        for name, value in sorted(info.metrics.items()):
+            if name in ("episode_return", "episode_length"):
+                continue  # NaN there only means no episode ended in the chunk
+            v = np.asarray(value, np.float64)
+            if not np.all(np.isfinite(v)):
+                bad = f"metric {name} is {v[~np.isfinite(v)][0]} (seed {int(np.argmax(~np.isfinite(v)))})"
+                break
+        if bad is None and not bool(all_finite(jax.vmap(algo.policy_params)(states))):
+            bad = "the parameters are not finite"
+        if bad:
+            saved = checkpoint.list_checkpoints(ckpt_dir) if ckpt_dir else []
+            last = f"; the last good checkpoint is {saved[-1]}" if saved else ""
+            raise TrainingDiverged(f"chunk {info.index}: {bad}; training stopped{last}")
+
+    return check
+
+
+def setup(run: RunConfig, algo_cfg):
+    """The env, algorithm, trainer and hyper-parameter grid a run config describes (shared by
+    training and `jaxrl.evaluate`, so a checkpoint restores into exactly the same structure)."""
+    import types
+
+    from jaxrl import loop
+
+    env, env_params = make_env(run, getattr(algo_cfg, "num_envs", None))
+    algo = algo_module(run.algo).make(env, env_params, algo_cfg, total_steps=run.total_steps)
+    wanted_chunk = run.chunk_updates or max(1, run.total_steps // algo.steps_per_update // 20)
+    updates_per_chunk, num_chunks = loop.plan_chunks(
+        algo.steps_per_update, run.total_steps, wanted_chunk
+    )
+    hp, members = loop.sweep_hparams(algo_cfg, run.sweep, run.num_seeds)
+    num_runs = len(members) * run.num_seeds
+    trainer = loop.make_train(algo, num_runs, updates_per_chunk, unroll=run.scan_unroll)
+    return types.SimpleNamespace(env=env, env_params=env_params, algo=algo, trainer=trainer, hp=hp,
+                                 members=members, num_runs=num_runs, num_chunks=num_chunks,
+                                 updates_per_chunk=updates_per_chunk)
+
+
+def restore_states(path: str, fresh, env):
+    """The states saved at `path`, restored into the structure of `fresh` (a new init). A
+    batch-level env's saved state is dead (its emulators lived in the process that saved it),
+    so such a run plays on from `fresh`'s games."""
+    from jaxrl import checkpoint
+
+    states = checkpoint.restore(path, fresh)
+    if isinstance(env, BatchEnv):
+        states = states.replace(env=fresh.env)
+    return states
+
+
+def evaluate_states(run: RunConfig, algo, env, env_params, states, key, greedy: bool = True):
+    """The end-of-run evaluation of the batched agent `states`: `evaluate_policy` of its policy
+    params."""
+    import jax
+
+    return evaluate_policy(run, algo, env, env_params, jax.vmap(algo.policy_params)(states), key,
+                           greedy)
+
+
+def evaluate_policy(run: RunConfig, algo, env, env_params, params, key, greedy: bool = True):
+    """EpisodeResult [seeds, episodes] of the policy params `params` [seeds, ...]: greedy
+    episodes of a JAX env (`greedy=False`: the agent acts as in training, e.g. a policy's
+    sampled actions); for a batch-level env, one episode in each of a fresh pool of
+    `eval_episodes` envs, played at the env's `eval_epsilon` (Atari: 0.05, the Nature DQN's
+    protocol; `eval_epsilon` in the summary says which)."""
+    import jax
+
+    from jaxrl import episodes
+
+    if not isinstance(env, BatchEnv):
+        return episodes.evaluate_params(algo, env, env_params, params, key, run.eval_episodes,
+                                        greedy)
+    eval_env, _ = make_env(run, run.eval_episodes)
+    try:
+        result = episodes.run_batch_env_episodes(eval_env, algo.act,
+                                                 jax.tree.map(lambda x: x[0], params), key,
+                                                 int(env_params.max_steps_in_episode),
+                                                 eval_env.eval_epsilon)
+    finally:
+        eval_env.close()
+    return jax.tree.map(lambda x: x[None], result)
+
+
+def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = None,
+          resume: bool = False, tensorboard: bool = False, callbacks=()) -> dict:
+    """Train `run.num_seeds` seeds, evaluate greedily, write the run folder if `out_dir`.
+
+    With `resume`, continue from the newest checkpoint in `out_dir/checkpoints` (if any).
+    `callbacks`: more chunk callbacks, `cb(info: jaxrl.loop.ChunkInfo, states)`, called after
+    the run's own (a logger of the caller's; one that raises stops the run).
+
+    Returns a summary dict (also written as summary.json) with the final states under "states"
+    and, with `run.keep_best`, the best policies' params under "best_policy_params".
+    """
+    import jax
+    import numpy as np
+
+    from jaxrl import checkpoint, loop, plots, sharding
+    from jaxrl import episodes
+    from jaxrl.logging import (
+        CSVLogger,
+        Progress,
+        TensorBoardLogger,
+        TrainingSuccess,
+        read_metrics,
+        truncate_metrics,
+    )
+
+    s = setup(run, algo_cfg)
+    env, env_params, algo, trainer, hp, members = s.env, s.env_params, s.algo, s.trainer, s.hp, \
+        s.members
+    num_runs, num_chunks, updates_per_chunk = s.num_runs, s.num_chunks, s.updates_per_chunk
+    steps_per_seed = num_chunks * trainer.steps_per_chunk
+    if not quiet:
+        grid = f" x {len(members)} sweep members" if run.sweep else ""
+        print(f"jaxrl: {run.algo} on {run.env}, {run.num_seeds} seed(s){grid} x {steps_per_seed:,} "
+              f"env steps, {num_chunks} chunks of {updates_per_chunk} updates"
+              + (f" -> {out_dir}" if out_dir else ""), flush=True)
+
+    main_process = jax.process_index() == 0  # writes the run folder; every process trains
+    quiet = quiet or not main_process
+    t0 = time.perf_counter()
+    states = trainer.init(jax.random.key(run.seed), hp, seeds_per_member=run.num_seeds)
+    start_chunk = 0
+    ckpt_dir = os.path.join(out_dir, "checkpoints") if out_dir else None
+    if resume and ckpt_dir and checkpoint.list_checkpoints(ckpt_dir):
+        latest = checkpoint.list_checkpoints(ckpt_dir)[-1]
+        states = restore_states(latest, states, env)
+        start_chunk = checkpoint.chunk_of(latest) + 1
+        if not quiet:
+            print(f"resuming from {latest} (chunk {start_chunk} of {num_chunks})", flush=True)
+    mesh = sharding.make_mesh(run.devices)
+    if mesh.devices.size > 1:
+        shardings = sharding.state_shardings(states, mesh, num_runs,
+                                             getattr(algo_cfg, "num_envs", None))
+        states = sharding.shard(states, shardings)
+        trainer = loop.make_train(algo, num_runs, updates_per_chunk, state_sharding=shardings,
+                                  unroll=run.scan_unroll)
+    if ckpt_dir and main_process:  # before any compute: a full disk is a clear error
+        checkpoint.check_space(ckpt_dir, states, run.keep_checkpoints)
+    kept = None
+    metrics_csv = os.path.join(out_dir, "metrics.csv") if out_dir else None
+    if out_dir and main_process:  # rows after the checkpoint (a crash) are replayed, not doubled
+        if not os.path.exists(os.path.join(out_dir, "config.json")):  # a script's run folder
+            write_config(out_dir, run, algo_cfg)
+        truncate_metrics(metrics_csv, start_chunk)
+    if out_dir and start_chunk and os.path.exists(metrics_csv):
+        kept = read_metrics(metrics_csv)
+    compile_s = trainer.compile(states)
+    t_run = time.perf_counter()
+    has_rule = episodes.success_rule(env, env_params) is not None
+    training_success = TrainingSuccess(num_runs, has_rule, resume_from=kept)
+    # The non-finite guard first: nothing bad is logged or saved. Then the success report, which
+    # turns the raw episode-order metrics into columns for the loggers.
+    extra_callbacks, callbacks = list(callbacks), [non_finite_guard(algo, ckpt_dir),
+                                                   training_success]
+    csv_logger = CSVLogger(metrics_csv) if out_dir and main_process else None
+    if csv_logger:
+        callbacks.append(csv_logger)
+    every = run.checkpoint_every
+
+    def periodic(index):  # chunks whose checkpoint is written inside the loop
+        return bool(every) and (index + 1) % every == 0
+
+    if out_dir:  # every process: the checkpoint's gather is collective
+
+        def save_checkpoint(info, states):
+            if periodic(info.index):
+                checkpoint.save(ckpt_dir, info.index, states, keep=run.keep_checkpoints)
+
+        callbacks.append(save_checkpoint)
+    best = None
+    if run.keep_best:
+        from jaxrl.best import FILE, BestPolicy
+
+        scorer = selection_scorer(run, algo, env, env_params) if run.keep_best_episodes \
+            else None
+        best = BestPolicy(algo, has_rule, jax.vmap(algo.policy_params)(states),
+                          os.path.join(out_dir, FILE) if out_dir else None,
+                          trainer.steps_per_chunk, scorer,
+                          f"{run.keep_best_episodes} greedy episodes per chunk" if scorer
+                          else "training episodes")
+        callbacks.append(best)
+    progress = Progress(steps_per_seed, num_runs, quiet, desc=f"{run.algo} {run.env}")
+    callbacks.append(progress)
+    tb = TensorBoardLogger(os.path.join(out_dir, "tensorboard")) \
+        if tensorboard and out_dir and main_process else None
+    if tb:
+        callbacks.append(tb)
+    callbacks += extra_callbacks
+    try:
+        states, history = loop.run(trainer, states, num_chunks, callbacks,
+                                   start_chunk=start_chunk, start_time=t0,
+                                   time_limit=run.time_limit or None)
+        jax.block_until_ready(states)
+    finally:
+        progress.close()
+        if csv_logger:
+            csv_logger.close()
+        if tb:
+            tb.close()
+    train_s = time.perf_counter() - t0
+    run_s = time.perf_counter() - t_run
+    chunks_run = len(history)
+    stopped_early = start_chunk + chunks_run < num_chunks  # the time limit
+    last_chunk = start_chunk + chunks_run - 1
+    # The last chunk's checkpoint, outside the timing (a large replay buffer takes seconds).
+    if out_dir and chunks_run and not periodic(last_chunk):
+        checkpoint.save(ckpt_dir, last_chunk, states, keep=run.keep_checkpoints)
+    steps_per_seed = (start_chunk + chunks_run) * trainer.steps_per_chunk
+
+    eval_key = jax.random.key(run.seed + EVAL_KEY_OFFSET)
+    result = evaluate_states(run, algo, env, env_params, states, eval_key)
+    result = jax.tree.map(sharding.to_host, result)  # gathered over processes
+    returns = np.asarray(result.returns)  # [seeds, episodes]
+    summary = {
+        "algo": run.algo,
+        "env": run.env,
+        "num_seeds": run.num_seeds,
+        "num_runs": num_runs,
+        "env_steps_per_seed": steps_per_seed,
+        "train_seconds": round(train_s, 3),
+        "compile_seconds": round(compile_s, 3),
+        "stopped_by_time_limit": stopped_early,
+        "steps_per_second": round(chunks_run * trainer.steps_per_chunk
+                                  * num_runs / max(run_s, 1e-9)),
+        "resumed_at_chunk": start_chunk,
+        "compiles": trainer.traces,
+        "eval_episodes_per_seed": run.eval_episodes,
+        "eval_epsilon": getattr(env, "eval_epsilon", 0.0),
+        **eval_numbers(env, result, env_params),
+        # Greedy episodes that ran to the episode limit (a lander that hovers, a CartPole that
+        # balances): neither ended by the env nor a success unless the env says so.
+        "eval_time_limit_rate_per_seed": [
+            round(float(x), 4) for x in (~np.asarray(result.terminated, bool)).mean(axis=1)],
+        **training_success.summary(),
+    }
+    summary["best_policy"], best_params = best_policy_summary(
+        run, algo, env, env_params, states, best, eval_key) if best else (None, None)
+    if run.sweep:
+        per_run = returns.mean(axis=1).reshape(len(members), run.num_seeds)
+        summary["sweep"] = [
+            {**m, "eval_return_mean": round(float(r.mean()), 3),
+             "eval_return_min": round(float(r.min()), 3), "eval_return_max": round(float(r.max()), 3)}
+            for m, r in zip(members, per_run)
+        ]
+    if out_dir and run.sweep and main_process:
+        import csv
+
+        with open(os.path.join(out_dir, "sweep.csv"), "w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=list(summary["sweep"][0]))
+            writer.writeheader()
+            writer.writerows(summary["sweep"])
+        plots.sweep_curves(read_metrics(os.path.join(out_dir, "metrics.csv")), members,
+                           run.num_seeds, os.path.join(out_dir, "sweep.png"),
+                           title=f"{run.algo} on {run.env}")
+    if out_dir and main_process:
+        with open(os.path.join(out_dir, "summary.json"), "w") as f:
+            json.dump(summary, f, indent=2)
+        plots.learning_curve(read_metrics(os.path.join(out_dir, "metrics.csv")),
+                             os.path.join(out_dir, "learning_curve.png"),
+                             title=f"{run.algo} on {run.env}")
+    summary["states"] = states
+    summary["history"] = history
+    summary["best_policy_params"] = best_params
+    return summary
+
+
+def selection_key(run: RunConfig, chunk: int):
+    """The key of chunk `chunk`'s --keep-best-episodes episodes."""
+    import jax
+
+    return jax.random.fold_in(jax.random.key(run.seed + SELECT_KEY_OFFSET), chunk)
+
+
+def selection_scorer(run: RunConfig, algo, env, env_params):
+    """`scorer(chunk, params) -> [S, 2]` for `jaxrl.best.BestPolicy`: the success rate and mean
+    return of `run.keep_best_episodes` greedy episodes per seed of policy params [S, ...], on
+    chunk `chunk`'s own keys (`selection_key`); the final evaluation's code path, compiled once
+    for every chunk."""
+    import jax
+
+    from jaxrl import episodes
+    from jaxrl.best import episode_scores
+
+    def scorer(chunk, params):
+        result = jax.device_get(episodes.evaluate_params(
+            algo, env, env_params, params, selection_key(run, chunk), run.keep_best_episodes))
+        return episode_scores(episodes.success(env, result, env_params), result.returns)
+
+    return scorer
+
+
+def best_policy_summary(run: RunConfig, algo, env, env_params, states, best, key):
+    """(summary, params [S, ...]) of each seed's best policy (`jaxrl.best`), evaluated on `key`
+    (the final evaluation's: the same episodes' randomness): a seed without a scored chunk plays
+    its final policy."""
+    import jax
+
+    from jaxrl import sharding
+    from jaxrl.best import or_final
+
+    final = jax.tree.map(sharding.to_host, jax.vmap(algo.policy_params)(states))
+    params = or_final(best.params, best.chunks, final)
+    result = jax.tree.map(sharding.to_host,
+                          evaluate_policy(run, algo, env, env_params, params, key))
+    return {**best.extra(), **eval_numbers(env, result, env_params)}, params
+
+
+def eval_numbers(env, result, env_params) -> dict:
+    """The evaluation's summary.json numbers from a host EpisodeResult [seeds, episodes]: mean
+    return, per seed return and success rate, and how the episodes ended, for envs that name
+    their endings (the landers: landed, crashed, asleep off the flag, time limit)."""
+    import numpy as np
+
+    from jaxrl import episodes
+
+    returns = np.asarray(result.returns)
+    success = episodes.success(env, result, env_params)
+    return {
+        "eval_return_mean": float(returns.mean()),
+        "eval_return_per_seed": [round(float(x), 3) for x in returns.mean(axis=1)],
+        "eval_success_rate_per_seed": None if success is None
+        else [round(float(x), 4) for x in np.asarray(success).mean(axis=1)],
+        "eval_endings_per_seed": episodes.ending_rates(env, result, env_params),
+    }
+
+
