@@ -83,6 +83,7 @@ def make(env_id: str, num_envs: int | None = None, **param_overrides) -> tuple[E
         )
     for name, value in param_overrides.items():
         _check_kind(env_id, name, getattr(params, name), value)
+        _check_count(env_id, name, getattr(params, name), value)
     params = params.replace(**param_overrides)
     env.check_params(params)
     return env, params
@@ -94,13 +95,27 @@ def _check_kind(env_id: str, name: str, default, value) -> None:
         return
     if isinstance(default, bool):
         ok, kind = isinstance(value, (bool, np.bool_)), "true or false"
-    elif isinstance(default, (int, float)):
+    elif isinstance(default, int):  # a length or a count: 1.5 steps is no episode length
+        ok = isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+        kind = "an integer"
+    elif isinstance(default, float):
         ok = isinstance(value, (int, float, np.number)) and not isinstance(value, (bool, np.bool_))
         kind = "a number"
     else:
         return
     if not ok:
         raise ValueError(f"param {name!r} of {env_id} must be {kind}, got {value!r}")
+
+
+def _check_count(env_id: str, name: str, default, value) -> None:
+    """Integer params are counts (>= 0); the episode length is at least one step. An env's
+    other ranges are its own `check_params`'."""
+    if isinstance(value, (np.ndarray, jax.Array)) or isinstance(default, bool) \
+            or not isinstance(default, int):
+        return
+    low = 1 if name == "max_steps_in_episode" else 0
+    if value < low:
+        raise ValueError(f"param {name!r} of {env_id} must be >= {low}, got {value}")
 
 
 def _register_builtin() -> None:

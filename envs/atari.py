@@ -99,6 +99,7 @@ class AtariVecEnv(BatchEnv):
     masks_steps = True  # info["valid"] marks the steps that are transitions of the game
     eval_epsilon = 0.05  # the Atari protocol (Mnih et al. 2015) evaluates epsilon-greedily
     trains_with = ("dqn", "a2c", "reinforce")
+    kind = "Atari"
 
     def __init__(self, env_id: str = "ALE/Pong-v5", num_envs: int = 8, *, sticky: float = 0.0,
                  terminal_on_life_loss: bool = True, clip_rewards: bool = True,

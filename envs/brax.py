@@ -106,6 +106,11 @@ class BraxEnv(Env):
     def default_params(self) -> BraxParams:
         return BraxParams()
 
+    def check_params(self, params: BraxParams) -> None:
+        if params.backend not in BACKENDS:
+            raise ValueError(f"param 'backend' of {self.id} must be one of "
+                             f"{', '.join(BACKENDS)}, got {params.backend!r}")
+
     def brax_env(self, params: BraxParams):
         if params.backend not in BACKENDS:
             raise ValueError(f"unknown Brax backend {params.backend!r}; choose one of "

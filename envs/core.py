@@ -293,6 +293,7 @@ class BatchEnv:
     eval_epsilon: float = 0.0  # the evaluation's epsilon (Atari's protocol: 0.05)
     # The algorithms that train on it (None: every one whose action space fits).
     trains_with: tuple[str, ...] | None = None
+    kind: str = "a batch env"  # what a one-line error calls it ("Atari")
 
     num_envs: int
     action_space: Space

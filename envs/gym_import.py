@@ -58,6 +58,8 @@ class HostVecEnv(BatchEnv):
     """`num_envs` copies of a gymnasium env (`gymnasium.make_vec`), stepped by host callbacks
     (a batch env with host state: one seed per process; every step is a transition)."""
 
+    kind = "a gymnasium env"
+
     def __init__(self, env_id: str, num_envs: int = 8, vectorization: str = "sync",
                  **make_kwargs):
         import gymnasium as gym

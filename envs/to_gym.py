@@ -81,6 +81,9 @@ class _Keyed:
 class GymEnv(_Keyed, gymnasium.Env):
     """One of our envs as a `gymnasium.Env` (terminated/truncated kept apart, no auto-reset)."""
 
+    # On the class too: gymnasium.make reads the render modes of the entry point's class.
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
+
     def __init__(self, env: str | Env, params: EnvParams | None = None,
                  render_mode: str | None = None, **param_overrides):
         self.env, self.params = _resolve(env, params, param_overrides)

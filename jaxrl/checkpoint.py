@@ -16,6 +16,7 @@ so a checkpoint restores onto any device or process count.
 from __future__ import annotations
 
 import glob
+import hashlib
 import os
 import re
 
@@ -38,10 +39,47 @@ def _to_host(tree):
     return jax.tree.map(leaf, tree)
 
 
-# Format 2: the state's leaves keyed by their pytree path, so any pytree serialises (an env's
-# own state types too, e.g. Brax's), not only those flax knows. Format 1 (flax state dicts) is
-# still read.
-FORMAT = 2
+# Format 3: the state's leaves keyed by their pytree path, so any pytree serialises (an env's
+# own state types too, e.g. Brax's), not only those flax knows, as a msgpack body with its
+# SHA-256 beside it: a flipped bit that still parses is caught on reading. Formats 2 (the same
+# body without the checksum) and 1 (flax state dicts) are still read.
+FORMAT = 3
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be used: unreadable, corrupt (its checksum), or not this run's
+    state. The message names the file and why, in one line."""
+
+
+def _pack(content: dict) -> bytes:
+    body = serialization.msgpack_serialize(content)
+    return serialization.msgpack_serialize(
+        {"format": FORMAT, "sha256": hashlib.sha256(body).hexdigest(), "body": body})
+
+
+def _unpack(path: str):
+    """The content saved at `path` (a dict with "leaves"; format 1: flax's state dict), or a
+    CheckpointError naming what is wrong with the file."""
+    try:
+        with open(path, "rb") as f:
+            data = f.read()
+    except OSError as e:
+        raise CheckpointError(f"{path} cannot be read: {e.strerror or e}") from None
+    if not data:
+        raise CheckpointError(f"{path} is empty")
+    try:
+        raw = serialization.msgpack_restore(data)
+    except Exception as e:  # msgpack raises many kinds on truncated or random bytes
+        raise CheckpointError(f"{path} is not a readable checkpoint (truncated or corrupt: "
+                              f"{type(e).__name__})") from None
+    if not isinstance(raw, dict):
+        raise CheckpointError(f"{path} is not a checkpoint")
+    if raw.get("format") != FORMAT:
+        return raw  # formats 1 and 2
+    body = raw.get("body")
+    if not isinstance(body, bytes) or hashlib.sha256(body).hexdigest() != raw.get("sha256"):
+        raise CheckpointError(f"{path} is corrupt (its checksum does not match)")
+    return serialization.msgpack_restore(body)
 
 
 def _leaves_by_path(tree) -> dict:
@@ -54,7 +92,7 @@ def _from_leaves(template, leaves: dict, path: str):
     keys = [jax.tree_util.keystr(p) for p, _ in flat]
     missing = [k for k in keys if k not in leaves]
     if missing or len(keys) != len(leaves):
-        raise ValueError(f"checkpoint {path} does not match this run's state "
+        raise CheckpointError(f"checkpoint {path} does not match this run's state "
                          f"({len(leaves)} arrays saved, {len(keys)} expected"
                          + (f"; {missing[0]} is missing)" if missing else ")"))
     return jax.tree_util.tree_unflatten(treedef, [leaves[k] for k in keys])
@@ -82,7 +120,7 @@ def save(directory: str, chunk: int, states, keep: int = 3) -> str:
     if jax.process_index() != 0:
         return path
     os.makedirs(directory, exist_ok=True)
-    data = serialization.msgpack_serialize({"format": FORMAT, "leaves": _leaves_by_path(host)})
+    data = _pack({"leaves": _leaves_by_path(host)})
     _write(path, data, crash=os.environ.get("JAXRL_CRASH_IN_CHECKPOINT") == str(chunk))
     for old in list_checkpoints(directory)[:-keep]:
         os.remove(old)
@@ -92,15 +130,12 @@ def save(directory: str, chunk: int, states, keep: int = 3) -> str:
 def save_tree(path: str, tree, extra: dict) -> None:
     """Write a host pytree of arrays (keyed by pytree path) and a dict of plain values to
     `path`, atomically (one file; a crash leaves the previous one)."""
-    data = serialization.msgpack_serialize({"format": FORMAT, "leaves": _leaves_by_path(tree),
-                                            "extra": extra})
-    _write(path, data)
+    _write(path, _pack({"leaves": _leaves_by_path(tree), "extra": extra}))
 
 
 def load_tree(path: str, template) -> tuple[object, dict]:
     """(tree, extra) saved by `save_tree`, the tree in the structure of `template`."""
-    with open(path, "rb") as f:
-        raw = serialization.msgpack_restore(f.read())
+    raw = _unpack(path)
     tree = _from_leaves(template, raw["leaves"], path)
     for t, x in zip(jax.tree.leaves(template), jax.tree.leaves(tree)):
         _check_shape(path, t, x)
@@ -109,7 +144,7 @@ def load_tree(path: str, template) -> tuple[object, dict]:
 
 def _check_shape(path: str, template_leaf, leaf) -> None:
     if np.shape(leaf) != np.shape(template_leaf):
-        raise ValueError(f"checkpoint {path} does not match this run's state "
+        raise CheckpointError(f"checkpoint {path} does not match this run's state "
                          f"(shape {np.shape(leaf)} where {np.shape(template_leaf)} was expected)")
 
 
@@ -124,14 +159,19 @@ def chunk_of(path: str) -> int:
 
 
 def restore(path: str, template):
-    """Load a checkpoint into the structure (and key types) of `template`."""
-    with open(path, "rb") as f:
-        raw = serialization.msgpack_restore(f.read())
+    """Load a checkpoint into the structure (and key types) of `template`; a CheckpointError
+    for a file that is unreadable, corrupt or not this run's state."""
+    raw = _unpack(path)
     host_template = _to_host(template)
-    if isinstance(raw, dict) and raw.get("format") == FORMAT:
+    if "leaves" in raw:
         loaded = _from_leaves(host_template, raw["leaves"], path)
     else:
-        loaded = serialization.from_state_dict(host_template, raw)
+        try:
+            loaded = serialization.from_state_dict(host_template, raw)
+        except (ValueError, KeyError, TypeError) as e:
+            raise CheckpointError(f"checkpoint {path} does not match this run's state "
+                                  f"({str(e).splitlines()[0] if str(e) else type(e).__name__})"
+                                  ) from None
 
     def leaf(t, x):
         if isinstance(t, jax.Array) and jax.dtypes.issubdtype(t.dtype, jax.dtypes.prng_key):
@@ -140,6 +180,25 @@ def restore(path: str, template):
         return jax.numpy.asarray(x, dtype=t.dtype)
 
     return jax.tree.map(leaf, template, loaded)
+
+
+def restore_latest(directory: str, template, report=None) -> tuple[str, object] | None:
+    """(path, states) of the newest checkpoint in `directory` that restores into `template`;
+    None where there is none. A newer one that cannot be used is skipped, and `report(line)` is
+    told which and why; a CheckpointError where checkpoints exist and none can be used."""
+    paths = list_checkpoints(directory)
+    problems = []
+    for path in reversed(paths):
+        try:
+            return path, restore(path, template)
+        except CheckpointError as e:
+            problems.append(str(e))
+            if report is not None:
+                report(f"skipping {os.path.basename(path)}: {e}")
+    if paths:
+        raise CheckpointError(f"no usable checkpoint in {directory} ({len(paths)} tried; the "
+                              f"newest: {problems[0]})")
+    return None
 
 
 class DiskSpaceError(RuntimeError):

@@ -121,12 +121,12 @@ def make_env(run: RunConfig, num_envs: int | None = None):
 def _validate_batch_env(run: RunConfig, env: BatchEnv) -> None:
     trains_with = env.trains_with
     if trains_with is not None and run.algo not in trains_with:
-        raise ConfigError(f"{run.algo} does not train on {run.env} yet; use --algo "
+        raise ConfigError(f"{run.algo} does not train on {env.kind} yet; use --algo "
                           f"{' or '.join(trains_with)}")
     if run.algo == "a3c":
         raise ConfigError("a3c steps its own envs per actor; it needs a JAX env")
     if run.num_seeds != 1 or run.sweep or run.devices != "1":
-        raise ConfigError(f"{run.env} runs one seed per process (its envs are host state): "
+        raise ConfigError(f"{env.kind} runs one seed per process (its envs are host state): "
                           "--num-seeds 1, no --sweep, --devices 1")
 
 
@@ -134,9 +134,26 @@ def _validate_batch_env(run: RunConfig, env: BatchEnv) -> None:
 ZERO_MEANS_UNSET = ("exploration_steps",)
 
 
+# The training program counts steps, updates and indices in int32.
+INT_MAX = 2**31 - 1
+
+
+def _check_int_ranges(run: RunConfig, algo_cfg) -> None:
+    """Every integer of the run and of the algorithm's config fits the program's int32."""
+    for obj in (run, algo_cfg):
+        for f in dataclasses.fields(obj):
+            value = getattr(obj, f.name)
+            values = value if isinstance(value, tuple) else (value,)
+            for v in values:
+                if isinstance(v, int) and not isinstance(v, bool) and abs(v) > INT_MAX:
+                    raise ConfigError(f"--{f.name.replace('_', '-')} must be at most {INT_MAX:,} "
+                                      f"(the training program counts in int32), got {v:,}")
+
+
 def validate(run: RunConfig, algo_cfg) -> None:
     """Raise ConfigError (one line) for anything that cannot run."""
     algo_module(run.algo)
+    _check_int_ranges(run, algo_cfg)
     env, env_params = make_env(run, getattr(algo_cfg, "num_envs", None))
     try:
         if isinstance(env, BatchEnv):

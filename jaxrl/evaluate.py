@@ -44,12 +44,14 @@ def main(argv=None) -> int:
     from jaxrl.run import evaluate_policy, restore_states, setup
 
     p = argparse.ArgumentParser(
-        prog="python -m jaxrl.evaluate",
+        prog="python -m jaxrl.evaluate", allow_abbrev=False,
         description="Greedy episodes from a run folder's newest checkpoint: return and success "
                     "rate per seed (eval.json), and a GIF of one episode for envs that render. "
                     "--sampled plays the agent's training-time actions instead; --best, each "
                     "seed's best policy of a run trained with --keep-best.")
     p.add_argument("run_dir", help="a folder written by `python -m jaxrl.train`")
+    p.add_argument("--no-compile-cache", action="store_true",
+                   help="compile from scratch, without the per-user cache of compiled programs")
     p.add_argument("--episodes", type=int, default=32, help="greedy episodes per seed")
     p.add_argument("--seed-index", type=int, default=0, help="which seed the GIF shows")
     p.add_argument("--gif", default=None,
@@ -68,6 +70,10 @@ def main(argv=None) -> int:
                         "run trained with --keep-best) instead of the newest checkpoint; "
                         "writes eval_best.json (eval_best_sampled.json with --sampled)")
     args = p.parse_args(argv)
+    if not args.no_compile_cache:
+        from jaxrl.run import enable_compile_cache
+
+        enable_compile_cache()
     try:
         config = os.path.join(args.run_dir, "config.json")
         if not os.path.isfile(config):
@@ -104,6 +110,9 @@ def main(argv=None) -> int:
     else:
         params = jax.vmap(s.algo.policy_params)(restore_states(saved[-1], states, s.env))
         source = os.path.basename(saved[-1])
+    print(f"evaluating {source}: {args.episodes} {'sampled' if args.sampled else 'greedy'} "
+          f"episodes per seed, {s.num_runs} seed(s) (compiling the episodes first) ...",
+          flush=True)
     result = evaluate_policy(dataclasses.replace(run, eval_episodes=args.episodes), s.algo,
                              s.env, s.env_params, params, jax.random.key(run.seed + 7),
                              greedy=not args.sampled)
@@ -142,6 +151,7 @@ def main(argv=None) -> int:
     with open(tmp, "w") as f:
         json.dump(report, f, indent=2)
     os.replace(tmp, os.path.join(args.run_dir, name))
+    print(f"wrote {os.path.join(args.run_dir, name)}")
     return 0
 
 

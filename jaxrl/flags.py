@@ -12,6 +12,7 @@ import argparse
 import dataclasses
 import json
 import os
+import re
 
 from jaxrl.config import (
     ALGORITHMS,
@@ -69,6 +70,22 @@ def _tuple_of_ints(text: str) -> tuple[int, ...]:
         raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}")
 
 
+_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
+
+
+def join_negative_values(argv: list[str]) -> list[str]:
+    """`--lr -1e-3` -> `--lr=-1e-3`: argparse takes a token like -1e-3 for a flag (it knows only
+    plain negative numbers), so the value would be missing; joined, it reaches the check of its
+    range instead."""
+    out: list[str] = []
+    for token in argv:
+        if out and _NUMBER.match(token) and out[-1].startswith("--") and "=" not in out[-1]:
+            out[-1] = f"{out[-1]}={token}"
+        else:
+            out.append(token)
+    return out
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line, exit code 2
         raise ConfigError(message)
@@ -87,6 +104,7 @@ def build_parser(algo: str, env: str = DEFAULT_ENV) -> argparse.ArgumentParser:
         epilog="Algorithms: " + "; ".join(f"{k} ({v[3]})" for k, v in ALGORITHMS.items())
         + ". Use --algo NAME --help for that algorithm's hyper-parameters.",
         argument_default=argparse.SUPPRESS,
+        allow_abbrev=False,
     )
     run = p.add_argument_group("run")
     defaults = RunConfig()
@@ -117,6 +135,10 @@ def build_parser(algo: str, env: str = DEFAULT_ENV) -> argparse.ArgumentParser:
                      "RUN_DIR/best_policy.msgpack, and evaluate it at the end as well "
                      "(summary.json's best_policy; python -m jaxrl.evaluate RUN_DIR --best)")
     run.add_argument("--quiet", action="store_true", help="no progress bar, only the summary")
+    run.add_argument("--no-compile-cache", action="store_true",
+                     help="compile from scratch: do not use (or fill) the per-user cache of "
+                          "compiled programs that makes a second run of a program start at once "
+                          "($JAXRL_CACHE_DIR, else ~/.cache/jaxrl/xla)")
     run.add_argument("--coordinator", metavar="HOST:PORT", help="multi-host: the address of "
                      "process 0, for jax.distributed (or JAX_COORDINATOR_ADDRESS)")
     run.add_argument("--num-processes", type=int, help="multi-host: how many processes")
@@ -142,7 +164,9 @@ def build_parser(algo: str, env: str = DEFAULT_ENV) -> argparse.ArgumentParser:
 
 def parse_args(argv: list[str]) -> tuple[RunConfig, object, dict]:
     """argv -> (RunConfig, algo config, extra {quiet, list_envs}). Raises ConfigError."""
-    pre = argparse.ArgumentParser(add_help=False, argument_default=argparse.SUPPRESS)
+    argv = join_negative_values(argv)
+    pre = argparse.ArgumentParser(add_help=False, argument_default=argparse.SUPPRESS,
+                                  allow_abbrev=False)
     pre.add_argument("--algo")
     pre.add_argument("--env")
     pre.add_argument("--config")
@@ -151,7 +175,8 @@ def parse_args(argv: list[str]) -> tuple[RunConfig, object, dict]:
     file_values: dict = {}
     resume = getattr(known, "resume", None)
     if resume:
-        allowed = ("--resume", "--quiet", "--devices", "--time-limit", *DISTRIBUTED_FLAGS)
+        allowed = ("--resume", "--quiet", "--devices", "--time-limit", "--no-compile-cache",
+                   *DISTRIBUTED_FLAGS)
         others = [a for a in argv if a.startswith("--") and a.split("=")[0] not in allowed]
         if others:
             raise ConfigError(f"--resume takes no other flags than --quiet, --devices, "
@@ -232,6 +257,7 @@ def parse_args(argv: list[str]) -> tuple[RunConfig, object, dict]:
                               f"got {v!r}")
     algo_cfg = cfg_cls(**cfg_values)
     extra = {"quiet": args.get("quiet", False), "list_envs": args.get("list_envs", False),
+             "compile_cache": not args.get("no_compile_cache", False),
              "resume": resume, "tensorboard": args.get("tensorboard", False)}
     if extra["tensorboard"]:
         try:

@@ -190,11 +190,13 @@ def run(
     start_chunk: int = 0,
     start_time: float | None = None,
     time_limit: float | None = None,
+    stop: Callable[[], bool] | None = None,
 ):
     """Call `trainer.chunk` `num_chunks - start_chunk` times; callbacks see each chunk's metrics.
 
     With `time_limit` (seconds since `start_time`), stop after the first chunk that ends past
-    it; that chunk's `ChunkInfo.last` is True, as the final chunk's always is.
+    it; with `stop`, after the first chunk at whose end `stop()` is true (a signal asked the run
+    to stop). That chunk's `ChunkInfo.last` is True, as the final chunk's always is.
     Returns (final states, list of ChunkInfo). A callback may raise to stop the run.
     """
     t0 = time.perf_counter() if start_time is None else start_time
@@ -209,7 +211,8 @@ def run(
             env_steps=(i + 1) * trainer.steps_per_chunk,
             wall_time=wall,
             metrics=metrics,
-            last=i == num_chunks - 1 or bool(time_limit and wall >= time_limit),
+            last=i == num_chunks - 1 or bool(time_limit and wall >= time_limit)
+            or bool(stop and stop()),
         )
         history.append(info)
         for cb in callbacks:

@@ -27,7 +27,8 @@ def learning_curve(metrics: dict[str, np.ndarray], path: str, title: str = "") -
             low, high = np.nanmin(ret, axis=1), np.nanmax(ret, axis=1)
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharey=True)
     for ax, x, label in ((axes[0], steps, "env steps per seed"), (axes[1], wall, "wall-clock s")):
-        ax.plot(x, mean, color="C0", label=f"mean of {ret.shape[1]} seeds")
+        seeds = ret.shape[1]
+        ax.plot(x, mean, color="C0", label=f"mean of {seeds} seed{'s' * (seeds != 1)}")
         if ret.shape[1] > 1:
             ax.fill_between(x, low, high, color="C0", alpha=0.25, label="min-max over seeds")
         ax.set_xlabel(label)

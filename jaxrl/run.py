@@ -48,15 +48,183 @@ def prepare_out_dir(run: RunConfig) -> str:
         "runs", f"{run.env.replace('/', '-').replace(':', '-')}_{run.algo}_"
                 f"{datetime.datetime.now():%Y%m%d-%H%M%S}"
     )
+    if os.path.exists(out) and not os.path.isdir(out):
+        raise ConfigError(f"--out {out} is a file, not a folder; choose another --out")
     if os.path.exists(os.path.join(out, "config.json")):
         raise ConfigError(f"{out} already holds a run; choose another --out")
-    parent = os.path.dirname(os.path.abspath(out))
-    probe = parent
+    probe = os.path.abspath(out)
     while not os.path.exists(probe):
         probe = os.path.dirname(probe)
-    if not os.access(probe, os.W_OK):
-        raise ConfigError(f"cannot write to {out}: {probe} is not writable")
+    if not os.path.isdir(probe):
+        raise ConfigError(f"cannot write to {out}: {probe} is a file")
+    real = os.path.realpath(probe)
+    if any(real == v or real.startswith(v + "/") for v in VIRTUAL_FILESYSTEMS):
+        raise ConfigError(f"cannot write to {out}: {real} is on a virtual filesystem")
+    try:  # what os.access cannot see: a read-only mount, a full or virtual filesystem
+        import tempfile
+
+        fd, tmp = tempfile.mkstemp(dir=probe, prefix=".jaxrl-probe-")
+        os.close(fd)
+        os.remove(tmp)
+    except OSError as e:
+        raise ConfigError(f"cannot write to {out}: {probe}: {e.strerror or e}") from None
     return out
+
+
+# Kernel filesystems where files are not data: a run folder there cannot work.
+VIRTUAL_FILESYSTEMS = ("/proc", "/sys", "/dev")
+
+
+class Interrupted(RuntimeError):
+    """The run stopped at a chunk boundary because a signal asked it to (SIGINT, SIGTERM); its
+    checkpoint is written. `chunk` chunks of `num_chunks` are done."""
+
+    def __init__(self, chunk: int, num_chunks: int, out_dir: str | None, signum: int):
+        self.chunk, self.num_chunks, self.out_dir, self.signum = chunk, num_chunks, out_dir, signum
+        resume = f"; continue with: python -m jaxrl.train --resume {out_dir}" if out_dir else ""
+        super().__init__(f"interrupted at chunk {chunk} of {num_chunks}{resume}")
+
+
+class StopOnSignal:
+    """While active: SIGINT or SIGTERM asks the run to stop after the chunk in flight (its
+    checkpoint is then written); a second SIGINT stops at once (KeyboardInterrupt). Call it:
+    whether a stop was asked. Outside the main thread it does nothing."""
+
+    SIGNALS = ("SIGINT", "SIGTERM")
+
+    def __init__(self):
+        self.signum = None
+        self._old = {}
+
+    def __enter__(self):
+        import signal
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            for name in self.SIGNALS:
+                sig = getattr(signal, name)
+                self._old[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def _handle(self, signum, frame):
+        import signal
+
+        if self.signum is not None and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        self.signum = signum
+        _warn("stopping after the chunk in flight, then writing its checkpoint (Ctrl-C again "
+              "to stop at once)")
+
+    def __call__(self) -> bool:
+        return self.signum is not None
+
+    def __exit__(self, *exc):
+        import signal
+
+        for sig, handler in self._old.items():
+            signal.signal(sig, handler)
+        return False
+
+
+def compile_cache_dir() -> str:
+    """The per-user folder of compiled programs: $JAXRL_CACHE_DIR, else
+    $XDG_CACHE_HOME/jaxrl/xla, else ~/.cache/jaxrl/xla."""
+    if os.environ.get("JAXRL_CACHE_DIR"):
+        return os.environ["JAXRL_CACHE_DIR"]
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "jaxrl", "xla")
+
+
+def enable_compile_cache(directory: str | None = None) -> str | None:
+    """JAX's persistent compilation cache in `directory` (default `compile_cache_dir()`): a
+    program compiled once (for at least a second) is loaded by every later run that builds the
+    same one, instead of compiled again; the same executable, so the same results. Returns the
+    folder, or None where it is turned off ($JAXRL_NO_COMPILE_CACHE=1) or cannot be made."""
+    import jax
+
+    if os.environ.get("JAXRL_NO_COMPILE_CACHE") == "1":
+        return None
+    if directory is None and jax.config.jax_compilation_cache_dir:
+        return jax.config.jax_compilation_cache_dir  # the user's own (JAX_COMPILATION_CACHE_DIR)
+    directory = directory or compile_cache_dir()
+    try:
+        os.makedirs(directory, exist_ok=True)
+    except OSError:
+        return None
+    if "JAX_LOGGING_LEVEL" not in os.environ:
+        # A cache hit on the CPU logs a C++ warning per program ("Assume version compatibility")
+        # that says nothing to a user of the CLI, which is what calls this.
+        jax.config.update("jax_logging_level", "ERROR")
+    jax.config.update("jax_compilation_cache_dir", directory)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    return directory
+
+
+class DoesNotFit(RuntimeError):
+    """A run that needs more memory than the device has; the message gives both figures."""
+
+
+def state_bytes(trainer, key, hp, seeds_per_member) -> int:
+    """The training state's size in bytes, from its shapes alone (nothing is allocated)."""
+    import jax
+
+    shapes = jax.eval_shape(lambda k: trainer.init(k, hp, seeds_per_member=seeds_per_member), key)
+    return sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(shapes)
+               if hasattr(x, "dtype") and not jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key))
+
+
+def program_bytes(compiled) -> int | None:
+    """What a compiled program needs at once (arguments, outputs, temporaries), where XLA says."""
+    try:
+        m = compiled.memory_analysis()
+    except Exception:  # not every backend or jax version reports it
+        return None
+    if m is None:
+        return None
+    return int(m.argument_size_in_bytes + m.output_size_in_bytes + m.temp_size_in_bytes
+               - m.alias_size_in_bytes)
+
+
+def free_bytes() -> int | None:
+    """The first device's free memory: a GPU's unused limit, the host's available memory for a
+    CPU (JAXRL_FAKE_FREE_MEMORY fakes it, for tests); None where unknown."""
+    import jax
+
+    fake = os.environ.get("JAXRL_FAKE_FREE_MEMORY")
+    if fake:
+        return int(fake)
+    device = jax.local_devices()[0]
+    if device.platform != "cpu":
+        stats = device.memory_stats() or {}
+        if "bytes_limit" in stats:
+            return int(stats["bytes_limit"] - stats.get("bytes_in_use", 0))
+        return None
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return None
+
+
+def check_fits(need: int | None, what: str) -> None:
+    free = free_bytes()
+    if need is not None and free is not None and need > free:
+        raise DoesNotFit(f"{what} needs {need / 2**30:.2f} GiB, the device has "
+                         f"{free / 2**30:.2f} GiB free; use fewer envs, seeds or a smaller "
+                         "replay buffer")
+
+
+def _warn(line: str) -> None:
+    """One line to stderr, from process 0 (every process sees the same files)."""
+    import sys
+
+    import jax
+
+    if jax.process_index() == 0:
+        print(f"jaxrl: {line}", file=sys.stderr, flush=True)
 
 
 class TrainingDiverged(RuntimeError):
@@ -120,10 +288,21 @@ def restore_states(path: str, fresh, env):
     so such a run plays on from `fresh`'s games."""
     from jaxrl import checkpoint
 
-    states = checkpoint.restore(path, fresh)
-    if isinstance(env, BatchEnv):
-        states = states.replace(env=fresh.env)
-    return states
+    return _live_env(checkpoint.restore(path, fresh), fresh, env)
+
+
+def restore_latest_states(directory: str, fresh, env, report=None):
+    """(path, states) of the newest usable checkpoint in `directory` (`checkpoint.
+    restore_latest`: newer unusable ones are skipped, each told to `report(line)`), or None
+    where there is none; a CheckpointError where none of them can be used."""
+    from jaxrl import checkpoint
+
+    found = checkpoint.restore_latest(directory, fresh, report)
+    return None if found is None else (found[0], _live_env(found[1], fresh, env))
+
+
+def _live_env(states, fresh, env):
+    return states.replace(env=fresh.env) if isinstance(env, BatchEnv) else states
 
 
 def evaluate_states(run: RunConfig, algo, env, env_params, states, key, greedy: bool = True):
@@ -160,12 +339,15 @@ def evaluate_policy(run: RunConfig, algo, env, env_params, params, key, greedy: 
 
 
 def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = None,
-          resume: bool = False, tensorboard: bool = False, callbacks=()) -> dict:
+          resume: bool = False, tensorboard: bool = False, callbacks=(),
+          handle_signals: bool = False) -> dict:
     """Train `run.num_seeds` seeds, evaluate greedily, write the run folder if `out_dir`.
 
     With `resume`, continue from the newest checkpoint in `out_dir/checkpoints` (if any).
     `callbacks`: more chunk callbacks, `cb(info: jaxrl.loop.ChunkInfo, states)`, called after
     the run's own (a logger of the caller's; one that raises stops the run).
+    `handle_signals`: SIGINT / SIGTERM stop the run after the chunk in flight, write its
+    checkpoint and raise `Interrupted` (the CLI's Ctrl-C); a second SIGINT stops at once.
 
     Returns a summary dict (also written as summary.json) with the final states under "states"
     and, with `run.keep_best`, the best policies' params under "best_policy_params".
@@ -198,15 +380,22 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
     main_process = jax.process_index() == 0  # writes the run folder; every process trains
     quiet = quiet or not main_process
     t0 = time.perf_counter()
-    states = trainer.init(jax.random.key(run.seed), hp, seeds_per_member=run.num_seeds)
+    init_key = jax.random.key(run.seed)
+    # Before anything is allocated: a state that cannot fit is one line, not an XLA traceback.
+    check_fits(state_bytes(trainer, init_key, hp, run.num_seeds), "the training state")
+    states = trainer.init(init_key, hp, seeds_per_member=run.num_seeds)
     start_chunk = 0
     ckpt_dir = os.path.join(out_dir, "checkpoints") if out_dir else None
-    if resume and ckpt_dir and checkpoint.list_checkpoints(ckpt_dir):
-        latest = checkpoint.list_checkpoints(ckpt_dir)[-1]
-        states = restore_states(latest, states, env)
-        start_chunk = checkpoint.chunk_of(latest) + 1
-        if not quiet:
-            print(f"resuming from {latest} (chunk {start_chunk} of {num_chunks})", flush=True)
+    if resume and ckpt_dir:
+        found = restore_latest_states(ckpt_dir, states, env, report=_warn)
+        if found is None:
+            _warn(f"no checkpoint in {ckpt_dir}: starting from chunk 0")
+        else:
+            latest, states = found
+            start_chunk = checkpoint.chunk_of(latest) + 1
+            if not quiet:
+                print(f"resuming from {latest} (chunk {start_chunk} of {num_chunks})",
+                      flush=True)
     mesh = sharding.make_mesh(run.devices)
     if mesh.devices.size > 1:
         shardings = sharding.state_shardings(states, mesh, num_runs,
@@ -224,7 +413,13 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
         truncate_metrics(metrics_csv, start_chunk)
     if out_dir and start_chunk and os.path.exists(metrics_csv):
         kept = read_metrics(metrics_csv)
+    if not quiet:
+        print("compiling the training program ...", end=" ", flush=True)
     compile_s = trainer.compile(states)
+    if not quiet:
+        print(f"done in {compile_s:.1f} s", flush=True)
+    check_fits(program_bytes(trainer.chunk), "the training program (its state, buffers and "
+               "temporaries)")
     t_run = time.perf_counter()
     has_rule = episodes.success_rule(env, env_params) is not None
     training_success = TrainingSuccess(num_runs, has_rule, resume_from=kept)
@@ -266,11 +461,15 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
     if tb:
         callbacks.append(tb)
     callbacks += extra_callbacks
+    import contextlib
+
+    stopper = StopOnSignal() if handle_signals else None
     try:
-        states, history = loop.run(trainer, states, num_chunks, callbacks,
-                                   start_chunk=start_chunk, start_time=t0,
-                                   time_limit=run.time_limit or None)
-        jax.block_until_ready(states)
+        with stopper or contextlib.nullcontext():
+            states, history = loop.run(trainer, states, num_chunks, callbacks,
+                                       start_chunk=start_chunk, start_time=t0,
+                                       time_limit=run.time_limit or None, stop=stopper)
+            jax.block_until_ready(states)
     finally:
         progress.close()
         if csv_logger:
@@ -285,6 +484,8 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
     # The last chunk's checkpoint, outside the timing (a large replay buffer takes seconds).
     if out_dir and chunks_run and not periodic(last_chunk):
         checkpoint.save(ckpt_dir, last_chunk, states, keep=run.keep_checkpoints)
+    if stopper and stopper() and stopped_early:
+        raise Interrupted(last_chunk + 1, num_chunks, out_dir, stopper.signum)
     steps_per_seed = (start_chunk + chunks_run) * trainer.steps_per_chunk
 
     eval_key = jax.random.key(run.seed + EVAL_KEY_OFFSET)

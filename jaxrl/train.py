@@ -20,9 +20,17 @@ import sys
 
 import envs
 from jaxrl.config import ConfigError, validate
-from jaxrl.flags import parse_args
 from jaxrl.episodes import format_endings
-from jaxrl.run import TrainingDiverged, prepare_out_dir, train, write_config
+from jaxrl.flags import parse_args
+from jaxrl.run import (
+    DoesNotFit,
+    Interrupted,
+    TrainingDiverged,
+    enable_compile_cache,
+    prepare_out_dir,
+    train,
+    write_config,
+)
 
 
 def report(summary: dict, out_dir: str | None) -> None:
@@ -50,7 +58,11 @@ def report(summary: dict, out_dir: str | None) -> None:
     firsts = summary.get("train_first_success_episode_per_seed")
     if firsts is not None:
         hit = [f for f in firsts if f is not None]
-        first = f"{np.mean(hit):.1f} (mean of {len(hit)}/{len(firsts)} seeds)" if hit else "none"
+        if len(firsts) == 1:
+            first = f"{int(hit[0])}" if hit else "none"
+        else:
+            first = f"{np.mean(hit):.1f} (mean of {len(hit)} of {len(firsts)} seeds)" if hit \
+                else "none"
         ratio = np.mean(summary["train_success_ratio_first_100_per_seed"])
         print(f"training: first successful episode {first}, success ratio over the first 100 "
               f"episodes {ratio:.1%}")
@@ -73,7 +85,7 @@ def report(summary: dict, out_dir: str | None) -> None:
 
 def _start_distributed(argv: list[str]) -> None:
     """jax.distributed must start before anything touches a JAX backend."""
-    pre = argparse.ArgumentParser(add_help=False)
+    pre = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
     pre.add_argument("--coordinator")
     pre.add_argument("--num-processes", type=int)
     pre.add_argument("--process-id", type=int)
@@ -101,6 +113,8 @@ def main(argv: list[str] | None = None) -> int:
             print("\n".join(envs.list_envs()))
             print("\n".join(description for _, description in envs.list_families()))
             return 0
+        if extra["compile_cache"]:
+            enable_compile_cache()
         validate(run, algo_cfg)
         if jax.process_count() > 1 and not run.out:
             raise ConfigError("several processes need one --out folder for all of them")
@@ -110,14 +124,32 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if not extra["resume"] and main_process:
         write_config(out_dir, run, algo_cfg)
-    from jaxrl.checkpoint import DiskSpaceError
+    from jaxrl.checkpoint import CheckpointError, DiskSpaceError
 
     try:
         summary = train(run, algo_cfg, quiet=extra["quiet"], out_dir=out_dir,
-                        resume=bool(extra["resume"]), tensorboard=extra["tensorboard"])
+                        resume=bool(extra["resume"]), tensorboard=extra["tensorboard"],
+                        handle_signals=True)
+    except Interrupted as e:
+        print(f"jaxrl.train: {e}", file=sys.stderr)
+        return 130
+    except KeyboardInterrupt:  # a second Ctrl-C, or one before the first chunk
+        print(f"jaxrl.train: interrupted; continue with: python -m jaxrl.train --resume "
+              f"{out_dir}", file=sys.stderr)
+        return 130
     except TrainingDiverged as e:
         print(f"jaxrl.train: error: {e}", file=sys.stderr)
         return 1
+    except CheckpointError as e:
+        print(f"jaxrl.train: error: {e}", file=sys.stderr)
+        return 2
+    except DoesNotFit as e:  # found before the first chunk: leave no run folder behind
+        if not extra["resume"]:
+            import shutil
+
+            shutil.rmtree(out_dir, ignore_errors=True)
+        print(f"jaxrl.train: error: {e}", file=sys.stderr)
+        return 2
     except DiskSpaceError as e:
         if not extra["resume"]:  # nothing was trained: leave no run folder behind
             import shutil

@@ -2,6 +2,8 @@
 
 import json
 import os
+import pathlib
+import re
 import subprocess
 import sys
 
@@ -146,6 +148,17 @@ BAD = [
     ["--algo", "ddpg", "--env", "Pendulum-v1", "--actor-lr", "0"],
     ["--algo", "ddpg", "--env", "LunarLander-v3"],  # the discrete lander
     ["--algo", "dqn", "--env", "LunarLanderContinuous-v3"],
+    # Inputs that once ended in a traceback, or were taken for something else:
+    ["--total-steps", "100000000000000"],  # past the program's int32 counters
+    ["--algo", "dqn", "--buffer-size", "3000000000"],
+    ["--num-envs", "1000000000"],  # a state larger than this machine's memory
+    ["--num-seeds", "100000", "--algo", "dqn", "--buffer-size", "100000"],
+    ["--env", "brax-ant", "--env-param", "backend=nonesuch"],
+    ["--env", "MarsLander-v0", "--algo", "dqn", "--env-param", "lookahead=-1"],
+    ["--env-param", "max_steps_in_episode=0"],
+    ["--env-param", "max_steps_in_episode=1.5"],
+    ["--lr", "-1e-3"],  # a negative number after its flag: the value, out of range
+    ["--num-seed", "2"],  # no abbreviations: --num-seed is not --num-seeds
 ]
 
 
@@ -159,6 +172,8 @@ def _assert_one_line_error(code, stdout, stderr, out):
 
 @pytest.mark.parametrize("args", BAD, ids=[" ".join(a) for a in BAD])
 def test_bad_input_is_a_one_line_error_and_writes_nothing(args, tmp_path, capsys):
+    """Each one line, exit 2 and no run folder (the checks that need the env's shapes, such as
+    the memory estimate, run before any file is written)."""
     # In this process (`main` is what `python -m jaxrl.train` runs): a fresh interpreter per
     # case cost ~2 s of imports each; the next test checks the real process on a few of them.
     from jaxrl.train import main
@@ -167,6 +182,74 @@ def test_bad_input_is_a_one_line_error_and_writes_nothing(args, tmp_path, capsys
     code = main([*args, "--out", str(out)])
     captured = capsys.readouterr()
     _assert_one_line_error(code, captured.out, captured.err, out)
+
+
+@pytest.mark.parametrize("where", ["a file", "/proc", "/sys", "read-only"])
+def test_an_out_folder_that_cannot_be_written_is_refused_before_any_work(where, tmp_path,
+                                                                        capsys):
+    from jaxrl.train import main
+
+    if where == "a file":
+        out = tmp_path / "taken"
+        out.write_text("not a folder")
+    elif where == "read-only":
+        if os.geteuid() == 0:
+            pytest.skip("root writes through a read-only mode")
+        (tmp_path / "ro").mkdir(mode=0o500)
+        out = tmp_path / "ro" / "run"
+    else:
+        out = pathlib.Path(where) / "jaxrl-run"
+    code = main(["--out", str(out)])
+    captured = capsys.readouterr()
+    assert code == 2 and captured.err.startswith("jaxrl.train: error: "), captured.err
+    assert len(captured.err.strip().splitlines()) == 1
+    assert not (out / "config.json").exists()
+
+
+def test_a_run_larger_than_the_memory_is_refused_with_its_figure(tmp_path, capsys, monkeypatch):
+    from jaxrl.train import main
+
+    monkeypatch.setenv("JAXRL_FAKE_FREE_MEMORY", str(10_000))  # 10 kB free
+    out = tmp_path / "run"
+    assert main(["--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("jaxrl.train: error: the training state needs ") and "GiB" in err
+    assert not out.exists()
+
+
+def test_a_second_run_loads_its_programs_from_the_compile_cache(tmp_path):
+    """The compiled programs of a run are cached per user: a second identical run compiles
+    nothing new (the cache holds the same files after it) and ends in the same state;
+    --no-compile-cache neither reads nor fills it."""
+    cache = tmp_path / "cache"
+    env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_COMPILATION_CACHE")}
+    env.update(JAXRL_CACHE_DIR=str(cache), PYTHONPATH=ROOT)
+    args = ["--quiet", "--algo", "a2c", "--total-steps", "4096", "--eval-episodes", "2"]
+
+    def run(out, *extra):
+        p = subprocess.run([sys.executable, "-m", "jaxrl.train", *args, *extra, "--out",
+                            str(tmp_path / out)], env=env, capture_output=True, text=True,
+                           timeout=300)
+        assert p.returncode == 0, p.stderr
+        assert "W1" not in p.stderr and "Traceback" not in p.stderr, p.stderr  # no C++ chatter
+        return sorted(os.listdir(cache)) if cache.exists() else []
+
+    assert run("nocache", "--no-compile-cache") == []
+    first = run("first")
+    assert any(name.startswith("jit_chunk") for name in first), first
+    assert run("second") == first
+    ckpt = [checkpoint.list_checkpoints(str(tmp_path / r / "checkpoints"))[-1]
+            for r in ("nocache", "first", "second")]
+    data = [open(c, "rb").read() for c in ckpt]
+    assert data[0] == data[1] == data[2]
+
+
+def test_the_cli_says_when_it_compiles(tmp_path):
+    p = cli("--algo", "a2c", "--total-steps", "2048", "--eval-episodes", "2", "--out",
+            str(tmp_path / "r"))
+    assert p.returncode == 0, p.stderr
+    assert re.search(r"compiling the training program \.\.\. done in \d+\.\d s", p.stdout), \
+        p.stdout
 
 
 # An argparse error, a validation error and an error found once JAX has started.

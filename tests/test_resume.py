@@ -7,6 +7,7 @@ import sys
 import time
 
 import jax
+import pytest
 
 import envs
 from jaxrl import checkpoint
@@ -68,16 +69,29 @@ def _check_the_best_policy_is_its_best_chunks(run_dir):
     assert len(summary["best_policy"]["eval_return_per_seed"]) == 1
 
 
-def test_sigkill_then_resume_equals_an_uninterrupted_run(tmp_path):
-    full, cut = str(tmp_path / "full"), str(tmp_path / "cut")
+@pytest.fixture(scope="module")
+def full(tmp_path_factory):
+    """The uninterrupted run every interrupted one is compared with."""
+    full = str(tmp_path_factory.mktemp("full") / "run")
     subprocess.run(_cmd(*ARGS, "--out", full), check=True, env=_env(), timeout=300)
+    return full
+
+
+def _wait_for_checkpoints(run_dir, count, proc):
+    ckpts = os.path.join(run_dir, "checkpoints")
+    deadline = time.time() + 240
+    while time.time() < deadline and len(checkpoint.list_checkpoints(ckpts)) < count:
+        assert proc.poll() is None, "the run ended before it could be interrupted"
+        time.sleep(0.005)
+
+
+def test_sigkill_then_resume_equals_an_uninterrupted_run(tmp_path, full):
+    cut = str(tmp_path / "cut")
     _check_the_best_policy_is_its_best_chunks(full)
 
     proc = subprocess.Popen(_cmd(*ARGS, "--out", cut), env=_env())
     ckpts = os.path.join(cut, "checkpoints")
-    deadline = time.time() + 240
-    while time.time() < deadline and len(checkpoint.list_checkpoints(ckpts)) < 2:
-        time.sleep(0.005)
+    _wait_for_checkpoints(cut, 2, proc)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     done = checkpoint.list_checkpoints(ckpts)
@@ -92,7 +106,7 @@ def test_sigkill_then_resume_equals_an_uninterrupted_run(tmp_path):
     assert chunks == [str(i) for i in range(80)]
 
 
-def test_a_crash_inside_a_checkpoint_write_resumes_from_the_previous_one(tmp_path):
+def test_a_crash_inside_a_checkpoint_write_resumes_from_the_previous_one(tmp_path, full):
     run = str(tmp_path / "run")
     p = subprocess.run(_cmd(*ARGS, "--out", run), env=_env(JAXRL_CRASH_IN_CHECKPOINT="5"),
                        timeout=300)
@@ -104,9 +118,101 @@ def test_a_crash_inside_a_checkpoint_write_resumes_from_the_previous_one(tmp_pat
                        timeout=300)
     assert p.returncode == 0, p.stderr
     assert "ckpt_0000004.msgpack (chunk 5 of 80)" in p.stdout
-    full = str(tmp_path / "full")
-    subprocess.run(_cmd(*ARGS, "--out", full), check=True, env=_env(), timeout=300)
     assert _final_checkpoint_bytes(run) == _final_checkpoint_bytes(full)
+
+
+def test_sigint_then_sigterm_stop_at_a_chunk_boundary_and_resume_bit_for_bit(tmp_path, full):
+    """Ctrl-C (SIGINT) and SIGTERM: the run finishes the chunk in flight, writes its checkpoint,
+    says in one line how to continue and exits 130; resumed, it ends where an uninterrupted run
+    does, bit for bit."""
+    run = str(tmp_path / "run")
+    for i, (sig, cmd) in enumerate([(signal.SIGINT, _cmd(*ARGS, "--out", run)),
+                                    (signal.SIGTERM, _cmd("--resume", run, "--quiet"))]):
+        proc = subprocess.Popen(cmd, env=_env(), stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+        _wait_for_checkpoints(run, 3 * (i + 1), proc)
+        proc.send_signal(sig)
+        out, err = proc.communicate(timeout=120)
+        assert proc.returncode == 130, err
+        assert "Traceback" not in err, err
+        done = checkpoint.chunk_of(checkpoint.list_checkpoints(os.path.join(run, "checkpoints"))[-1])
+        assert 0 < done < 79
+        assert err.strip().splitlines()[-1] == (
+            f"jaxrl.train: interrupted at chunk {done + 1} of 80; continue with: "
+            f"python -m jaxrl.train --resume {run}"), err
+        assert not os.path.exists(os.path.join(run, "summary.json"))  # no evaluation was run
+    subprocess.run(_cmd("--resume", run, "--quiet"), check=True, env=_env(), timeout=300)
+    assert _final_checkpoint_bytes(run) == _final_checkpoint_bytes(full)
+    with open(os.path.join(run, "metrics.csv")) as f:
+        assert [line.split(",")[0] for line in f.read().splitlines()[1:]] == \
+            [str(i) for i in range(80)]
+
+
+def _corrupt(path, how):
+    data = open(path, "rb").read()
+    if how == "truncated":
+        data = data[: len(data) // 3]
+    elif how == "empty":
+        data = b""
+    elif how == "random":
+        data = os.urandom(len(data))
+    elif how == "flipped":  # one bit inside the arrays: still parses, the checksum catches it
+        data = bytearray(data)
+        data[len(data) // 2] ^= 1
+        data = bytes(data)
+    with open(path, "wb") as f:
+        f.write(data)
+
+
+@pytest.mark.parametrize("how", ["truncated", "empty", "random", "flipped"])
+def test_a_corrupt_newest_checkpoint_is_skipped_for_the_one_before(tmp_path, how, capsys):
+    """The newest checkpoint corrupted each way: --resume names it, uses the one before and
+    ends in the same state as the run that never lost it."""
+    import shutil
+
+    from jaxrl.agents import a2c
+    from jaxrl.config import RunConfig
+    from jaxrl.run import train
+
+    run = RunConfig(algo="a2c", total_steps=6_400, chunk_updates=10, checkpoint_every=1,
+                    keep_checkpoints=10, eval_episodes=2)
+    cfg = a2c.A2CConfig()
+    base = tmp_path / "base"
+    os.makedirs(base)
+    train(run, cfg, out_dir=str(base))  # 5 chunks, a checkpoint after each
+    ckpts = checkpoint.list_checkpoints(str(base / "checkpoints"))
+    assert [checkpoint.chunk_of(p) for p in ckpts] == [0, 1, 2, 3, 4]
+    good = open(ckpts[-1], "rb").read()
+    cut = tmp_path / "cut"
+    shutil.copytree(base, cut)
+    newest = checkpoint.list_checkpoints(str(cut / "checkpoints"))[-1]
+    _corrupt(newest, how)
+    capsys.readouterr()
+    train(run, cfg, out_dir=str(cut), resume=True, quiet=False)
+    captured = capsys.readouterr()
+    assert f"skipping ckpt_0000004.msgpack: {newest}" in captured.err, captured.err
+    assert "resuming from" in captured.out and "ckpt_0000003.msgpack (chunk 4 of 5)" in captured.out
+    assert open(newest, "rb").read() == good  # chunk 4 trained again, to the same state
+
+
+def test_no_usable_checkpoint_is_one_line_and_exit_2(tmp_path):
+    run = str(tmp_path / "run")
+    short = ["--quiet", "--algo", "a2c", "--total-steps", "2560", "--chunk-updates", "10",
+             "--eval-episodes", "2", "--out", run]
+    subprocess.run(_cmd(*short), check=True, env=_env(), timeout=300)
+    for path in checkpoint.list_checkpoints(os.path.join(run, "checkpoints")):
+        _corrupt(path, "empty")
+    p = subprocess.run(_cmd("--resume", run), env=_env(), capture_output=True, text=True,
+                       timeout=300)
+    assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr
+    assert p.stderr.strip().splitlines()[-1].startswith(
+        f"jaxrl.train: error: no usable checkpoint in {run}/checkpoints"), p.stderr
+    for path in checkpoint.list_checkpoints(os.path.join(run, "checkpoints")):
+        os.remove(path)  # none at all: said in a line, then the run starts from chunk 0
+    p = subprocess.run(_cmd("--resume", run), env=_env(), capture_output=True, text=True,
+                       timeout=300)
+    assert p.returncode == 0, p.stderr
+    assert f"jaxrl: no checkpoint in {run}/checkpoints: starting from chunk 0" in p.stderr
 
 
 def test_an_injected_nan_stops_the_run_and_keeps_the_last_checkpoint(tmp_path, monkeypatch):
