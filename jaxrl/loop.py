@@ -149,8 +149,8 @@ def sweep_hparams(config, sweep: dict, num_seeds: int) -> tuple[dict, list[dict]
 
     sweep: {name: [values]} over float fields of `config`. Returns ({name: [M * S]}, members).
     """
-    base = hyperparams(config)
-    names = list(sweep)
+    base = {k: float(v) for k, v in hyperparams(config).items()}  # Python floats: a list of
+    names = list(sweep)                                          # arrays converts slowly
     members = [dict(zip(names, values)) for values in itertools.product(*sweep.values())]
     hp = {
         k: jnp.array([m.get(k, v) for m in members for _ in range(num_seeds)], jnp.float32)

@@ -174,15 +174,16 @@ def state_bytes(trainer, key, hp, seeds_per_member) -> int:
 
 
 def program_bytes(compiled) -> int | None:
-    """What a compiled program needs at once (arguments, outputs, temporaries), where XLA says."""
+    """What a compiled program allocates beyond its arguments (which are in memory already):
+    its outputs, less those that reuse a donated argument, and its temporaries, where XLA
+    says."""
     try:
         m = compiled.memory_analysis()
     except Exception:  # not every backend or jax version reports it
         return None
     if m is None:
         return None
-    return int(m.argument_size_in_bytes + m.output_size_in_bytes + m.temp_size_in_bytes
-               - m.alias_size_in_bytes)
+    return int(m.output_size_in_bytes + m.temp_size_in_bytes - m.alias_size_in_bytes)
 
 
 def free_bytes() -> int | None:
@@ -418,8 +419,8 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
     compile_s = trainer.compile(states)
     if not quiet:
         print(f"done in {compile_s:.1f} s", flush=True)
-    check_fits(program_bytes(trainer.chunk), "the training program (its state, buffers and "
-               "temporaries)")
+    check_fits(program_bytes(trainer.chunk), "the training program (its outputs and "
+               "temporaries, beyond the state)")
     t_run = time.perf_counter()
     has_rule = episodes.success_rule(env, env_params) is not None
     training_success = TrainingSuccess(num_runs, has_rule, resume_from=kept)

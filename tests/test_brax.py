@@ -89,9 +89,13 @@ def test_an_unhealthy_ant_terminates_not_truncates(ant):
 
 
 def test_bad_backend_and_id_give_one_line_errors():
-    env, params = envs.make("brax-fast", backend="nope")
+    # envs.make checks the params (what the CLI's validation calls), before anything is built ...
+    with pytest.raises(ValueError, match="param 'backend' of brax-fast must be one of mjx"):
+        envs.make("brax-fast", backend="nope")
+    # ... and params built by hand meet the same check where the Brax env is made.
+    env, params = envs.make("brax-fast")
     with pytest.raises(ValueError, match="unknown Brax backend 'nope'"):
-        env.observation_space(params)
+        env.observation_space(params.replace(backend="nope"))
     with pytest.raises(ValueError, match="unknown Brax env"):
         BraxEnv("brax-nope")
 

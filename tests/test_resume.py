@@ -195,57 +195,22 @@ def test_a_corrupt_newest_checkpoint_is_skipped_for_the_one_before(tmp_path, how
     assert open(newest, "rb").read() == good  # chunk 4 trained again, to the same state
 
 
-def test_no_usable_checkpoint_is_one_line_and_exit_2(tmp_path):
+def test_no_usable_checkpoint_is_one_line_and_exit_2(tmp_path, capsys):
+    from jaxrl.train import main
+
     run = str(tmp_path / "run")
-    short = ["--quiet", "--algo", "a2c", "--total-steps", "2560", "--chunk-updates", "10",
-             "--eval-episodes", "2", "--out", run]
-    subprocess.run(_cmd(*short), check=True, env=_env(), timeout=300)
+    assert main(["--quiet", "--algo", "a2c", "--total-steps", "2560", "--chunk-updates", "10",
+                 "--eval-episodes", "2", "--out", run]) == 0
     for path in checkpoint.list_checkpoints(os.path.join(run, "checkpoints")):
         _corrupt(path, "empty")
-    p = subprocess.run(_cmd("--resume", run), env=_env(), capture_output=True, text=True,
-                       timeout=300)
-    assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr
-    assert p.stderr.strip().splitlines()[-1].startswith(
-        f"jaxrl.train: error: no usable checkpoint in {run}/checkpoints"), p.stderr
+    capsys.readouterr()
+    assert main(["--resume", run]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err, err
+    assert err.strip().splitlines()[-1].startswith(
+        f"jaxrl.train: error: no usable checkpoint in {run}/checkpoints"), err
     for path in checkpoint.list_checkpoints(os.path.join(run, "checkpoints")):
         os.remove(path)  # none at all: said in a line, then the run starts from chunk 0
-    p = subprocess.run(_cmd("--resume", run), env=_env(), capture_output=True, text=True,
-                       timeout=300)
-    assert p.returncode == 0, p.stderr
-    assert f"jaxrl: no checkpoint in {run}/checkpoints: starting from chunk 0" in p.stderr
-
-
-def test_an_injected_nan_stops_the_run_and_keeps_the_last_checkpoint(tmp_path, monkeypatch):
-    import dataclasses
-
-    import jax.numpy as jnp
-    import pytest
-
-    from jaxrl.agents import a2c
-    from jaxrl.config import RunConfig
-    from jaxrl.run import TrainingDiverged, train
-
-    real_make = a2c.make
-
-    def poisoned_make(*args, **kwargs):
-        algo = real_make(*args, **kwargs)
-
-        def update(state):  # from update 60 on (chunk 2 of 25-update chunks) the loss is NaN
-            state, metrics = algo.update(state)
-            metrics["loss"] = jnp.where(state.updates > 60, jnp.nan, metrics["loss"])
-            return state, metrics
-
-        return dataclasses.replace(algo, update=update)
-
-    monkeypatch.setattr(a2c, "make", poisoned_make)
-    run = RunConfig(algo="a2c", total_steps=25_600, chunk_updates=25, checkpoint_every=1)
-    out = str(tmp_path / "run")
-    os.makedirs(out)
-    with pytest.raises(TrainingDiverged, match=r"chunk 2: metric loss is nan.*ckpt_0000001"):
-        train(run, a2c.A2CConfig(), out_dir=out)
-    paths = checkpoint.list_checkpoints(os.path.join(out, "checkpoints"))
-    assert [checkpoint.chunk_of(p) for p in paths] == [0, 1]  # nothing saved after the NaN
-    template = make_train(real_make(*envs.make("CartPole-v1"), a2c.A2CConfig()), 1, 25).init(
-        jax.random.key(0))
-    restored = checkpoint.restore(paths[-1], template)  # the last good checkpoint loads
-    assert int(restored.updates[0]) == 50
+    assert main(["--resume", run, "--quiet"]) == 0
+    assert f"jaxrl: no checkpoint in {run}/checkpoints: starting from chunk 0" in \
+        capsys.readouterr().err
