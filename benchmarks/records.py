@@ -59,15 +59,18 @@ def device_name() -> str:
 
 
 def commit() -> str:
-    """The project's commit (short hash, "+changes" if the tree differs from it), or
-    "unknown" where the tree is not a git checkout (a copy of it)."""
+    """The project's commit: $JAXRL_COMMIT where set (a copy of the tree on another machine,
+    whose git metadata may not be its own), else git's short hash ("+changes" if the tree
+    differs from it), else "unknown"."""
+    if os.environ.get("JAXRL_COMMIT"):
+        return os.environ["JAXRL_COMMIT"]
     try:
         head = subprocess.run(["git", "-C", ROOT, "rev-parse", "--short=10", "HEAD"],
                               capture_output=True, text=True, timeout=10, check=True)
         dirty = subprocess.run(["git", "-C", ROOT, "status", "--porcelain", "--untracked-files=no"],
                                capture_output=True, text=True, timeout=10, check=True)
     except (OSError, subprocess.SubprocessError):
-        return os.environ.get("JAXRL_COMMIT", "unknown")
+        return "unknown"
     return head.stdout.strip() + ("+changes" if dirty.stdout.strip() else "")
 
 

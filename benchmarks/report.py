@@ -152,7 +152,7 @@ def render(all_records: list[tuple[str, dict]]) -> str:
 
 def readme_table(all_records: list[tuple[str, dict]]) -> str:
     """The README's short table: per (algo, env), its newest record of the preset (no sweep
-    config), landers and Brax first."""
+    config), in the order of the results page's families."""
     newest: dict[tuple[str, str], dict] = {}
     for _, r in all_records:
         if r.get("kind") == "throughput" or r.get("config"):
