@@ -68,6 +68,7 @@ class Trainer:
     updates_per_chunk: int
     init: Callable  # key -> states [num_seeds, ...]
     init_batch: Callable  # (keys [S], hp {name: [S]}) -> states
+    init_args: Callable  # (key, hp, seeds_per_member) -> the (keys, hp) `init` calls init_batch on
     chunk: Callable  # states -> (states, metrics {name: [S]})
     trace_counter: list
 
@@ -122,14 +123,17 @@ def make_train(algo: Algorithm, num_seeds: int = 1, updates_per_chunk: int = 10,
 
     init_batch = jax.jit(seeds_map(algo.init))
 
-    def init(key, hp: dict | None = None, seeds_per_member: int | None = None):
-        """States of `num_seeds` runs; run i uses fold_in(key, i % seeds_per_member), so in a
-        sweep every grid member sees the same seeds. hp: {name: [num_seeds]} or None."""
+    def init_args(key, hp: dict | None = None, seeds_per_member: int | None = None):
         index = jnp.arange(num_seeds) % (seeds_per_member or num_seeds)
         keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(index)
         if hp is None:
             hp = {k: jnp.full((num_seeds,), v) for k, v in hyperparams(algo.config).items()}
-        return init_batch(keys, hp)
+        return keys, hp
+
+    def init(key, hp: dict | None = None, seeds_per_member: int | None = None):
+        """States of `num_seeds` runs; run i uses fold_in(key, i % seeds_per_member), so in a
+        sweep every grid member sees the same seeds. hp: {name: [num_seeds]} or None."""
+        return init_batch(*init_args(key, hp, seeds_per_member))
 
     return Trainer(
         algo=algo,
@@ -137,6 +141,7 @@ def make_train(algo: Algorithm, num_seeds: int = 1, updates_per_chunk: int = 10,
         updates_per_chunk=updates_per_chunk,
         init=init,
         init_batch=init_batch,
+        init_args=init_args,
         chunk=jax.jit(chunk, donate_argnums=0) if state_sharding is None else
         jax.jit(chunk, donate_argnums=0, in_shardings=(state_sharding,),
                 out_shardings=(state_sharding, None)),

@@ -164,13 +164,18 @@ class DoesNotFit(RuntimeError):
     """A run that needs more memory than the device has; the message gives both figures."""
 
 
-def state_bytes(trainer, key, hp, seeds_per_member) -> int:
-    """The training state's size in bytes, from its shapes alone (nothing is allocated)."""
+def tree_bytes(shapes) -> int:
+    """The size in bytes of a pytree of arrays or shapes (`jax.ShapeDtypeStruct`s)."""
     import jax
+    import numpy as np
 
-    shapes = jax.eval_shape(lambda k: trainer.init(k, hp, seeds_per_member=seeds_per_member), key)
-    return sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(shapes)
-               if hasattr(x, "dtype") and not jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key))
+    total = 0
+    for x in jax.tree.leaves(shapes):
+        if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key):
+            total += 8 * int(np.prod(x.shape))  # a key's data: two uint32
+        else:
+            total += int(np.prod(x.shape)) * np.dtype(x.dtype).itemsize
+    return total
 
 
 def program_bytes(compiled) -> int | None:
@@ -381,10 +386,15 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
     main_process = jax.process_index() == 0  # writes the run folder; every process trains
     quiet = quiet or not main_process
     t0 = time.perf_counter()
-    init_key = jax.random.key(run.seed)
-    # Before anything is allocated: a state that cannot fit is one line, not an XLA traceback.
-    check_fits(state_bytes(trainer, init_key, hp, run.num_seeds), "the training state")
-    states = trainer.init(init_key, hp, seeds_per_member=run.num_seeds)
+    # The init traced once: its output shapes say, before anything is allocated, whether the
+    # state fits (one line, not an XLA traceback), and its compiled form makes the state.
+    init_args = trainer.init_args(jax.random.key(run.seed), hp, run.num_seeds)
+    init_program = trainer.init_batch.lower(*init_args)
+    shapes = getattr(init_program, "out_info", None)
+    if shapes is None:  # a jax without Lowered.out_info: the shapes from a trace of their own
+        shapes = jax.eval_shape(trainer.init_batch, *init_args)
+    check_fits(tree_bytes(shapes), "the training state")
+    states = init_program.compile()(*init_args)
     start_chunk = 0
     ckpt_dir = os.path.join(out_dir, "checkpoints") if out_dir else None
     if resume and ckpt_dir:
