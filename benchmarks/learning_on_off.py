@@ -5,7 +5,7 @@ twice, from the same fresh envs and the same state (keys included): once as trai
 every update moves the params at the run's learning rates, as in training), once with every
 learning rate set to 0 ("frozen": the policy params stay the checkpoint's, the policy that
 `jaxrl.evaluate --sampled` plays, with the same training-time actions). Per seed it prints the
-episodes that finished, their success rate under the env's rule (`jaxrl.success`) and their
+episodes that finished, their success rate under the env's rule (`Env.success_rule`) and their
 mean return, and how far the policy params moved (largest absolute change: 0 when frozen, which
 the script checks). A third play ("after") is frozen too, from the same fresh envs and keys
 but with the params the learning play ended with: it tells learning progress (the params got

@@ -9,7 +9,7 @@ evaluates the best policies as well as the final ones (summary.json's "best_poli
 `python -m jaxrl.evaluate RUN_DIR --best` evaluates them again.
 
 A chunk's score is (success rate, mean return) of the episodes that ended in it, compared in
-that order: the success rate by the env's rule (`jaxrl.success`: a landing on Mars, return
+that order: the success rate by the env's rule (`Env.success_rule`: a landing on Mars, return
 >= 200 on LunarLander), 0 for an env without one, so a hovering Mars lander, paid well by the
 spec's reward, never beats one that lands. The training episodes are the policy's own
 (sampled actions, DQN's epsilon, DDPG's noise), not greedy test episodes: the choice sees
