@@ -89,7 +89,8 @@ OWN_FLAGS = {"--algo": "--parts", "--env": "(the Ant)", "--num-seeds": "--seeds"
 
 
 def train_ours(algo: str, steps: int, out: str | None, seeds: int, extra: list[str],
-               quiet: bool = False, results: str | None = None) -> dict:
+               quiet: bool = False, results: str | None = None,
+               note: str | None = None) -> dict:
     """Train `seeds` seeds of `algo` on the Ant; with `results` (a path), append its results
     records there (the sampled-action evaluation too, for stochastic policies)."""
     from jaxrl.flags import parse_args
@@ -108,7 +109,7 @@ def train_ours(algo: str, steps: int, out: str | None, seeds: int, extra: list[s
         if algo in STOCHASTIC else None
     if results:
         records.append(results, records.training_records(summary, run, records.command_line(),
-                                                         sampled))
+                                                         sampled, note=note))
     return {"algo": algo, "seeds": seeds, "env_steps_per_seed": summary["env_steps_per_seed"],
             "sampled_return_per_seed": sampled,
             "wall_s": time.perf_counter() - t0, "train_s": summary["train_seconds"],
@@ -136,6 +137,8 @@ def main(argv=None):
                    help="append the training parts' results records to this JSON list "
                         "(default: benchmarks/results/ant.json; '' for none)")
     p.add_argument("--quiet", action="store_true", help="no progress bar for our training runs")
+    p.add_argument("--note", default=None,
+                   help="one sentence each record carries (how the run was measured)")
     args = p.parse_args(argv)
     for flag in (f.split("=")[0] for f in args.extra.split()):
         if flag in OWN_FLAGS:
@@ -155,7 +158,7 @@ def main(argv=None):
     for algo in ("ppo", "a2c", "ddpg", "td3"):
         if algo in parts:
             r = train_ours(algo, args.steps, args.out, args.seeds, args.extra.split(),
-                           quiet=args.quiet, results=args.results)
+                           quiet=args.quiet, results=args.results, note=args.note)
             results[algo] = r
             print(f"ours {algo}: {r['env_steps_per_seed']:,} steps in {r['train_s']:.0f} s "
                   f"(compile {r['compile_s']:.0f} s), {r['steps_per_s']:.3g} steps/s, "

@@ -44,7 +44,7 @@ REPORT = {
 
 
 def run_pair(algo: str, env_id: str, seeds: int, eval_episodes: int, total_steps=None,
-             extra=(), results: str | None = None) -> dict:
+             extra=(), results: str | None = None, note: str | None = None) -> dict:
     """Train one pair; with `results` (a path), append its results records there."""
     from jaxrl.flags import parse_args
     from jaxrl.run import train
@@ -65,7 +65,7 @@ def run_pair(algo: str, env_id: str, seeds: int, eval_episodes: int, total_steps
 
             sampled = sampled_eval(run, setup(run, algo_cfg), summary["states"])[0]
         records.append(results, records.training_records(summary, run, records.command_line(),
-                                                         sampled))
+                                                         sampled, note=note))
     firsts = summary["train_first_success_episode_per_seed"]
     found = [f for f in firsts if f is not None]
     success = np.array(summary["eval_success_rate_per_seed"])
@@ -105,6 +105,8 @@ def main(argv=None):
     p.add_argument("--results", default=None,
                    help="append the results records to this JSON list (default: "
                         "benchmarks/results/classic_control.json; none with --quick; '' for none)")
+    p.add_argument("--note", default=None,
+                   help="one sentence each record carries (how the run was measured)")
     p.add_argument("--quick", action="store_true", help="2 seeds, 2000 steps, 10 eval episodes")
     args = p.parse_args(argv)
     if args.quick:
@@ -126,7 +128,7 @@ def main(argv=None):
     rows = []
     for algo, env_id in chosen:
         r = run_pair(algo, env_id, args.seeds, args.eval_episodes, args.total_steps,
-                     args.extra.split(), args.results)
+                     args.extra.split(), args.results, args.note)
         rows.append(r)
         nan = float("nan")
         rep_first, rep_ratio = REPORT[env_id] if (algo, env_id) in PAIRS else (nan, nan)

@@ -148,7 +148,7 @@ def best_policy_row(best, part, eval_episodes):
 
 
 def run_one(algo, env_id, seeds, out, total_steps=None, extra=(), eval_episodes=EVAL_EPISODES,
-            gif=False, gif_episodes=1, results=None):
+            gif=False, gif_episodes=1, results=None, note=None):
     """Train one (algo, lander) pair; one row per sweep member (one row without --sweep). With
     `results` (a path), append its results records there (`records.py`)."""
     from jaxrl.config import validate
@@ -171,7 +171,8 @@ def run_one(algo, env_id, seeds, out, total_steps=None, extra=(), eval_episodes=
     rows = member_rows(summary, algo, env_id, seeds, eval_episodes, sampled)
     if results:
         records.append(results, records.training_records(
-            summary, run, records.command_line(), None if sampled is None else sampled[0]))
+            summary, run, records.command_line(), None if sampled is None else sampled[0],
+            note=note))
     if gif and out_dir:
         from envs.render import can_render
 
@@ -204,6 +205,8 @@ def main(argv=None):
     p.add_argument("--results", default=None,
                    help="append the results records to this JSON list (default: "
                         "benchmarks/results/landers.json; none with --quick; '' for none)")
+    p.add_argument("--note", default=None,
+                   help="one sentence each record carries (how the run was measured)")
     p.add_argument("--eval-episodes", type=int, default=EVAL_EPISODES)
     p.add_argument("--gif", action="store_true",
                    help="with --out: a GIF of greedy episodes of each run's best seed")
@@ -237,7 +240,7 @@ def main(argv=None):
     for algo, env_id in runs:
         for r in run_one(algo, env_id, args.seeds, args.out, args.total_steps, extra,
                          args.eval_episodes, gif=args.gif, gif_episodes=args.gif_episodes,
-                         results=args.results):
+                         results=args.results, note=args.note):
             rows.append(r)
             name = f"{env_id} {algo}" + "".join(f" {k}={v:g}" for k, v in r["sweep"].items())
             print(f"{name:<30}{r['seeds_solved']:>4}/{args.seeds:<2}"

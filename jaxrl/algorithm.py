@@ -20,15 +20,18 @@ import jax.numpy as jnp
 
 
 def field(default, help: str, static: bool = False, low: float | None = None,
-          high: float | None = None, low_open: bool = False, **kw):
+          high: float | None = None, low_open: bool = False, choices: tuple | None = None,
+          **kw):
     """A config field with its `--help` text.
 
     static: a float that shapes the program (what state it keeps), so it is not a traced
         hyper-parameter and cannot be swept.
     low, high: the valid range (inclusive; `low_open`: `low` itself excluded), checked before a
         run starts. Integers are positive unless the config lists them in `zero_means_unset`.
+    choices: the values a string field may take, checked before a run starts.
     """
-    metadata = {"help": help, "static": static, "low": low, "high": high, "low_open": low_open}
+    metadata = {"help": help, "static": static, "low": low, "high": high, "low_open": low_open,
+                "choices": choices}
     return dataclasses.field(default=default, metadata=metadata, **kw)
 
 

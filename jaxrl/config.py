@@ -225,6 +225,9 @@ def _validate(run: RunConfig, algo_cfg, env, env_params) -> None:
             why = out_of_range(f, value)  # the range the field declares (jaxrl.algorithm.field)
             if why:
                 raise ConfigError(f"{flag} {why}, got {value}")
+        choices = f.metadata.get("choices")
+        if choices and value not in choices:
+            raise ConfigError(f"{flag} must be one of {', '.join(choices)}, got {value!r}")
         if isinstance(value, tuple) and (not value or any(w <= 0 for w in value)):
             raise ConfigError(f"{flag} needs positive layer widths, got {value}")
     if hasattr(algo_cfg, "activation"):

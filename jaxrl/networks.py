@@ -8,7 +8,7 @@ import flax.linen as nn
 import jax.numpy as jnp
 import numpy as np
 
-from jaxrl.distributions import Categorical, DiagGaussian
+from jaxrl.distributions import Categorical, DiagGaussian, TanhNormal
 
 ACTIVATIONS = {"tanh": nn.tanh, "relu": nn.relu, "elu": nn.elu, "gelu": nn.gelu, "silu": nn.silu}
 
@@ -36,8 +36,10 @@ class MLP(nn.Module):
 
 
 class PolicyNet(nn.Module):
-    """obs -> action distribution: Categorical logits, or a Gaussian with a learned log-std.
-    `image`: uint8 [.., C, H, W] frames through the Nature CNN instead of the MLP."""
+    """obs -> action distribution: Categorical logits, or a Gaussian with a learned,
+    state-independent log-std starting at `init_log_std` (`squash`: tanh-squashed, a
+    `TanhNormal`). `image`: uint8 [.., C, H, W] frames through the Nature CNN instead of the
+    MLP."""
 
     action_dim: int
     discrete: bool
@@ -45,6 +47,7 @@ class PolicyNet(nn.Module):
     activation: str = "tanh"
     init_log_std: float = 0.0
     image: bool = False
+    squash: bool = False
 
     @nn.compact
     def __call__(self, obs):
@@ -55,7 +58,7 @@ class PolicyNet(nn.Module):
         log_std = self.param(
             "log_std", nn.initializers.constant(self.init_log_std), (self.action_dim,)
         )
-        return DiagGaussian(out, log_std)
+        return (TanhNormal if self.squash else DiagGaussian)(out, log_std)
 
 
 class ValueNet(nn.Module):

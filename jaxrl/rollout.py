@@ -84,13 +84,18 @@ class EnvCarry:
 PolicyFn = Callable[[jax.Array, jax.Array], tuple[jax.Array, jax.Array]]
 
 
-def rollout(vec_env: BatchEnv, policy_fn: PolicyFn, carry: EnvCarry, key, num_steps: int):
-    """Step `num_steps` times with `policy_fn`. Returns (carry, Transition [T, N, ...])."""
+def rollout(vec_env: BatchEnv, policy_fn: PolicyFn, carry: EnvCarry, key, num_steps: int,
+            to_env: Callable | None = None):
+    """Step `num_steps` times with `policy_fn`. Returns (carry, Transition [T, N, ...]).
+    `to_env`: maps the policy's action to the env's (a squashed Gaussian's u to its action); the
+    transition keeps the policy's."""
 
     def body(carry, key):
         k_act, k_env = jax.random.split(key)
         action, log_prob = policy_fn(k_act, carry.obs)
-        obs, env_state, reward, term, trunc, info = vec_env.step(k_env, carry.env_state, action)
+        env_action = action if to_env is None else to_env(action)
+        obs, env_state, reward, term, trunc, info = vec_env.step(k_env, carry.env_state,
+                                                                 env_action)
         tr = Transition(
             obs=carry.obs,
             action=action,

@@ -22,14 +22,18 @@ def _run(algo, state, n):
     return state, history
 
 
-@pytest.mark.parametrize("optimizer,anneal", [("rmsprop", False), ("adam", False),
-                                              ("adam", True)])
-def test_one_actor_performs_exactly_the_updates_of_a2c(optimizer, anneal):
+NORMALISED = {"normalize_obs": True, "normalize_rewards": True}
+
+
+@pytest.mark.parametrize("optimizer,anneal,extra", [
+    ("rmsprop", False, {}), ("adam", False, {}), ("adam", True, {}),
+    ("rmsprop", False, NORMALISED), ("adam", False, {"grad_clip": "global"})])
+def test_one_actor_performs_exactly_the_updates_of_a2c(optimizer, anneal, extra):
     steps = 20 * 4 * 5  # the 20 updates below are the whole run: annealed to ~0 by the last
     env, params, algo = _make(steps, num_actors=1, envs_per_actor=4, t_max=5,
-                              optimizer=optimizer, anneal_lr=anneal)
+                              optimizer=optimizer, anneal_lr=anneal, **extra)
     ref = a2c.make(env, params, a2c.A2CConfig(num_envs=4, rollout_len=5, optimizer=optimizer,
-                                              anneal_lr=anneal), steps)
+                                              anneal_lr=anneal, **extra), steps)
     key = jax.random.key(3)
     s3, _ = _run(algo, algo.init(key), 20)
     s2, _ = _run(ref, ref.init(a3c.actor_keys(key, 1)[0]), 20)
@@ -42,15 +46,22 @@ def test_one_actor_performs_exactly_the_updates_of_a2c(optimizer, anneal):
 def test_an_annealed_rate_falls_per_push_to_zero_at_the_end_of_the_run():
     K, rounds, lr = 4, 5, 1e-3
     _, _, algo = _make(rounds * K * 2 * 3, num_actors=K, envs_per_actor=2, t_max=3, lr=lr,
-                       anneal_lr=True)
+                       anneal_lr=True, scale_lr=False)
     _, history = _run(algo, algo.init(jax.random.key(0)), rounds)
     # the last push of round r is global push r*K + K-1 of the run's rounds*K
     expected = [lr * (1 - (r * K + K - 1) / (rounds * K)) for r in range(rounds)]
     np.testing.assert_allclose([float(m["lr"]) for m in history], expected, rtol=1e-5)
     assert float(history[-1]["lr"]) == pytest.approx(lr / (rounds * K))
-    _, _, constant = _make(rounds * K * 2 * 3, num_actors=K, envs_per_actor=2, t_max=3, lr=lr)
+    _, _, constant = _make(rounds * K * 2 * 3, num_actors=K, envs_per_actor=2, t_max=3, lr=lr,
+                           scale_lr=False)
     _, flat = _run(constant, constant.init(jax.random.key(0)), 2)
     assert [float(m["lr"]) for m in flat] == pytest.approx([lr, lr])
+    # scale_lr (the default): each push steps lr / K, so that a round moves as far as one step
+    _, _, scaled = _make(rounds * K * 2 * 3, num_actors=K, envs_per_actor=2, t_max=3, lr=lr,
+                         anneal_lr=True)
+    _, history = _run(scaled, scaled.init(jax.random.key(0)), rounds)
+    np.testing.assert_allclose([float(m["lr"]) for m in history],
+                               [e / K for e in expected], rtol=1e-5)
 
 
 @pytest.mark.parametrize("timing,expected", [("after_push", lambda k: k - 1),

@@ -96,9 +96,35 @@ def test_reinforce_returns_are_complete_only_inside_finished_episodes():
         episode_return=jnp.zeros((5, 1)), episode_length=jnp.zeros((5, 1), jnp.int32),
         episode_success=jnp.zeros((5, 1), bool),
     )
-    returns, complete = reinforce.monte_carlo_returns(traj, 0.5)
+    returns, complete, cut = reinforce.monte_carlo_returns(traj, 0.5)
     np.testing.assert_allclose(returns[:3, 0], [1 + 0.5 + 0.25, 1.5, 1.0])
     np.testing.assert_array_equal(complete[:, 0], [True, True, True, False, False])
+    assert not cut.any()
+
+
+def test_reinforce_bootstraps_a_time_limit_cut_from_the_value():
+    # One env, 5 steps: an episode cut by the time limit at step 1 (V(s_cut) = 4), then one
+    # that terminates at step 3, then an unfinished one. Rewards 1, gamma 0.5.
+    term = jnp.array([[0], [0], [0], [1], [0]], bool)
+    trunc = jnp.array([[0], [1], [0], [0], [0]], bool)
+    done = term | trunc
+    traj = Transition(
+        obs=jnp.zeros((5, 1, 1)), action=jnp.zeros((5, 1), jnp.int32),
+        reward=jnp.ones((5, 1)), terminated=term, truncated=trunc,
+        next_obs=jnp.zeros((5, 1, 1)), log_prob=jnp.zeros((5, 1)), episode_done=done,
+        episode_return=jnp.zeros((5, 1)), episode_length=jnp.zeros((5, 1), jnp.int32),
+        episode_success=jnp.zeros((5, 1), bool),
+    )
+    value = jnp.full((5, 1), 4.0)
+    returns, complete, cut = reinforce.monte_carlo_returns(traj, 0.5, value)
+    # step 1: 1 + 0.5 * 4 = 3; step 0: 1 + 0.5 * 3 = 2.5; steps 2-3 end by termination.
+    np.testing.assert_allclose(returns[:4, 0], [2.5, 3.0, 1.5, 1.0])
+    np.testing.assert_array_equal(complete[:, 0], [True, True, True, True, False])
+    np.testing.assert_array_equal(cut[:, 0], [True, True, False, False, False])
+    # Without a bootstrap the cut episode's returns stop at the cut (REINFORCE then leaves
+    # those steps out: `cut`).
+    returns, _, _ = reinforce.monte_carlo_returns(traj, 0.5)
+    np.testing.assert_allclose(returns[:2, 0], [1.5, 1.0])
 
 
 def test_episodic_reinforce_counts_the_episodes_sure_to_end_in_the_window():

@@ -20,6 +20,15 @@ actor pushes once between an actor's pull and its next push, whatever the order)
 "end_of_round", (K-1)/2 (the j-th arrival is j updates stale). With K = 1 A3C performs exactly
 the updates of A2C with the same optimizer. A2C is the synchronous baseline: one averaged
 gradient per round, no staleness.
+
+Step size. A round of K pushes moves the parameters K optimizer steps where A2C takes one on the
+same K n samples: with `scale_lr` (the default) each push steps lr / K, so that a round moves the
+parameters about as far as A2C's step (exactly as far with SGD and no staleness); without it each
+push steps the full lr, as the paper's threads do. Advantages are not standardised by default
+(the paper has no such step; over one push's few correlated samples it makes half of every push
+negative). With `normalize_obs` the actors share the global running statistics: each actor
+folds its rollout's observations into its copy before its gradient, and into the global
+statistics at its push. With `normalize_rewards` each actor keeps its own envs' statistics.
 """
 
 from __future__ import annotations
@@ -37,7 +46,13 @@ from jaxrl.agents.common import (
     num_updates_for,
     optimizer_fn,
 )
-from jaxrl.agents.on_policy import actor_critic_loss, advantages
+from jaxrl.agents.on_policy import (
+    OnPolicyOptions,
+    actor_critic_loss,
+    advantages,
+    reward_norm_apply,
+    reward_norm_init,
+)
 from jaxrl.algorithm import Algorithm, field, hyperparams, make_algorithm
 from jaxrl.rollout import (
     ORDER_METRICS,
@@ -52,7 +67,7 @@ PULL_TIMINGS = ("after_push", "end_of_round")
 
 
 @dataclasses.dataclass(frozen=True)
-class A3CConfig:
+class A3CConfig(OnPolicyOptions):
     num_actors: int = field(8, "actor-learners K, each with its own parameter copy and envs")
     envs_per_actor: int = field(4, "envs of each actor")
     t_max: int = field(5, "env steps per actor between pushes (n of the n-step return)")
@@ -62,6 +77,9 @@ class A3CConfig:
     optimizer: str = field("rmsprop", "adam, rmsprop or sgd")
     hidden: tuple[int, ...] = field((64, 64), "hidden layer widths of both networks")
     activation: str = field("tanh", "activation: tanh, relu, elu, gelu or silu")
+    normalize_obs: bool = field(False, "standardise observations by running statistics")
+    scale_lr: bool = field(True, "each push steps lr / num_actors, so that a round moves the "
+                                 "parameters about as far as one A2C step (off: lr per push)")
     normalize_advantages: bool = field(False, "standardise advantages per actor batch")
     lr: float = field(7e-4, "learning rate", low=0.0, low_open=True)
     anneal_lr: bool = field(False, "decay the learning rate linearly to 0 over the run's pushes")
@@ -72,7 +90,7 @@ class A3CConfig:
                               low=0.0, high=1.0)
     ent_coef: float = field(0.01, "entropy bonus coefficient", low=0.0)
     vf_coef: float = field(0.5, "value loss coefficient", low=0.0)
-    max_grad_norm: float = field(0.5, "global gradient-norm clip of each push",
+    max_grad_norm: float = field(0.5, "gradient-norm clip of each push (see grad_clip)",
                                  low=0.0, low_open=True)
 
 
@@ -89,6 +107,7 @@ class A3CState:
     version: jax.Array  # global pushes applied so far
     pulled_version: jax.Array  # [K] global version each actor's copy was pulled at
     pushes: jax.Array  # [K] pushes each actor has made
+    reward_norm: dict | None = None  # [K] each actor's reward normaliser (normalize_rewards)
 
 
 def actor_keys(key, num_actors: int):
@@ -102,8 +121,9 @@ def make(env, env_params, config: A3CConfig = A3CConfig(), total_steps: int | No
         raise ValueError(f"unknown pull_timing {config.pull_timing!r}; choose one of "
                          f"{', '.join(PULL_TIMINGS)}")
     vec_env = VecEnv(env, env_params, config.envs_per_actor)
-    ac = ActorCritic(vec_env, config.hidden, config.activation)
+    ac = ActorCritic.for_config(vec_env, config)
     K = config.num_actors
+    lr_scale = 1.0 / K if config.scale_lr else 1.0
     # The paper anneals the rate over the global step counter: here, the pushes of the run.
     num_rounds = num_updates_for(total_steps, K * config.envs_per_actor * config.t_max)
     num_pushes = None if num_rounds is None else num_rounds * K
@@ -128,18 +148,28 @@ def make(env, env_params, config: A3CConfig = A3CConfig(), total_steps: int | No
             key=jax.random.fold_in(key, 1 << 20), hp=hp, updates=jnp.int32(0),
             version=jnp.int32(0), pulled_version=jnp.zeros(K, jnp.int32),
             pushes=jnp.zeros(K, jnp.int32),
+            reward_norm=jax.vmap(lambda _: reward_norm_init(config.envs_per_actor))(
+                jnp.arange(K)) if config.normalize_rewards else None,
         )
 
-    def actor_gradient(local_params, env_carry, key, hp):
-        """One actor's rollout and gradient on its own copy (exactly A2C's update, unapplied)."""
+    def actor_gradient(local_params, env_carry, key, reward_norm, hp):
+        """One actor's rollout and gradient on its own copy (exactly A2C's update, unapplied).
+        Returns (grads, env carry, key, reward normaliser, the rollout's obs, metrics)."""
         key, k_roll = jax.random.split(key)
+        _, k_ent = jax.random.split(jax.random.fold_in(k_roll, 1))
         policy = lambda k, obs: ac.sample(local_params, k, obs)  # noqa: E731
-        env_carry, traj = rollout(vec_env, policy, env_carry, k_roll, config.t_max)
+        env_carry, traj = rollout(vec_env, policy, env_carry, k_roll, config.t_max, ac.to_env)
+        if reward_norm is not None:
+            reward_norm, reward = reward_norm_apply(
+                reward_norm, traj.reward, traj.terminated | traj.truncated, hp["gamma"])
+            traj = traj.replace(reward=reward)
+        local_params = ac.update_obs_norm(local_params, traj.obs)  # identity unless normalize_obs
         adv, targets = advantages(ac, local_params, traj, hp)
         grads, metrics = jax.grad(actor_critic_loss, argnums=1, has_aux=True)(
-            ac, local_params, traj, adv, targets, hp, config.normalize_advantages
+            ac, local_params, traj, adv, targets, hp, config.normalize_advantages, None, k_ent
         )
-        return grads, env_carry, key, {**metrics, **episode_metrics(traj)}
+        obs = traj.obs if config.normalize_obs else None
+        return grads, env_carry, key, reward_norm, obs, {**metrics, **episode_metrics(traj)}
 
     def pull(state_tuple, i, allowed):
         """Actor i copies the global parameters (where `allowed`)."""
@@ -157,12 +187,13 @@ def make(env, env_params, config: A3CConfig = A3CConfig(), total_steps: int | No
         if K == 1:  # no batch axis at all: then K = 1 is A2C bit for bit, not just to rounding
             first = lambda tree: jax.tree.map(lambda x: x[0], tree)  # noqa: E731
             out = actor_gradient(first(state.local_params), first(state.env),
-                                 state.actor_keys[0], hp)
-            grads, env_carry, keys, metrics = jax.tree.map(lambda x: x[None], out)
+                                 state.actor_keys[0], first(state.reward_norm), hp)
+            grads, env_carry, keys, reward_norm, obs, metrics = jax.tree.map(
+                lambda x: x[None], out)
         else:
-            grads, env_carry, keys, metrics = jax.vmap(
-                actor_gradient, in_axes=(0, 0, 0, None)
-            )(state.local_params, state.env, state.actor_keys, hp)
+            grads, env_carry, keys, reward_norm, obs, metrics = jax.vmap(
+                actor_gradient, in_axes=(0, 0, 0, 0, None)
+            )(state.local_params, state.env, state.actor_keys, state.reward_norm, hp)
         key, k_order = jax.random.split(state.key)
         order = jax.random.permutation(k_order, K)
 
@@ -170,7 +201,9 @@ def make(env, env_params, config: A3CConfig = A3CConfig(), total_steps: int | No
             params, opt_state, local, pulled_version, pushes, version = carry
             staleness = version - pulled_version[i]
             g = jax.tree.map(lambda x: x[i], grads)
-            lr = learning_rate(hp["lr"], version, num_pushes, config.anneal_lr)
+            if obs is not None:  # the actor's observations join the global statistics
+                params = ac.update_obs_norm(params, obs[i])
+            lr = learning_rate(hp["lr"], version, num_pushes, config.anneal_lr) * lr_scale
             if config.shared_optimizer:
                 params, opt_state = apply_gradients(tx(hp), g, opt_state, params, lr)
             else:
@@ -210,7 +243,7 @@ def make(env, env_params, config: A3CConfig = A3CConfig(), total_steps: int | No
         state = state.replace(
             params=params, opt_state=opt_state, local_params=local, env=env_carry,
             actor_keys=keys, key=key, updates=state.updates + 1, version=version,
-            pulled_version=pulled_version, pushes=pushes,
+            pulled_version=pulled_version, pushes=pushes, reward_norm=reward_norm,
         )
         return state, out
 

@@ -7,6 +7,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optax
 
 from jaxrl import losses, replay
@@ -14,28 +15,73 @@ from jaxrl.algorithm import Algorithm, field, hyperparams, make_algorithm  # noq
 from jaxrl.networks import PolicyNet, ValueNet
 
 
-OPTIMIZERS = ("adam", "rmsprop", "sgd")
+OPTIMIZERS = ("adam", "rmsprop", "rmsprop_tf", "sgd")
+GRAD_CLIPS = ("per_network", "global")
 
 
-def make_optimizer(name: str, max_grad_norm, eps: float = 1e-5) -> optax.GradientTransformation:
-    """Gradient clipping then Adam / RMSProp / SGD *direction* — the learning rate is applied by
-    `apply_gradients`, so that it can be a traced hyper-parameter."""
+def scale_by_rms(decay: float = 0.99, eps=1e-5) -> optax.GradientTransformation:
+    """RMSProp's direction as PyTorch and Stable-Baselines3 define it, eps *outside* the square
+    root:  nu <- decay nu + (1 - decay) g^2,  direction = g / (sqrt(nu) + eps),  nu_0 = 0.
+    (optax's `scale_by_rms` puts eps inside, sqrt(nu + eps): with eps 1e-5 and gradients of
+    1e-4 that is a step ~30x smaller; it is `rmsprop_tf`, TensorFlow 1's form.)"""
+
+    def init(params):
+        return optax.ScaleByRmsState(nu=jax.tree.map(jnp.zeros_like, params))
+
+    def update(updates, state, params=None):
+        nu = jax.tree.map(lambda g, n: decay * n + (1.0 - decay) * g * g, updates, state.nu)
+        updates = jax.tree.map(lambda g, n: g / (jnp.sqrt(n) + eps), updates, nu)
+        return updates, optax.ScaleByRmsState(nu=nu)
+
+    return optax.GradientTransformation(init, update)
+
+
+def clip_per_network(max_norm) -> optax.GradientTransformation:
+    """Each network's gradient (each top-level entry of the gradient dict: "policy", "value")
+    clipped by its own global norm, so that a large critic gradient does not shrink the actor's
+    step. A gradient that is not a dict is one network, clipped as a whole."""
+    whole = optax.clip_by_global_norm(max_norm)
+
+    def update(updates, state, params=None):
+        if not isinstance(updates, dict):
+            return whole.update(updates, state)[0], state
+        return {k: whole.update(v, state)[0] for k, v in updates.items()}, state
+
+    return optax.GradientTransformation(lambda params: optax.EmptyState(), update)
+
+
+def make_optimizer(name: str, max_grad_norm, eps=1e-5, clip: str = "global"
+                   ) -> optax.GradientTransformation:
+    """Gradient clipping (`clip`: "global" over all networks together, or "per_network") then the
+    Adam / RMSProp / SGD *direction*; the learning rate is applied by `apply_gradients`, so that
+    it can be a traced hyper-parameter. `eps`: Adam's and RMSProp's epsilon."""
     if name == "adam":
         direction = optax.scale_by_adam(eps=eps)
     elif name == "rmsprop":
-        direction = optax.scale_by_rms(decay=0.99, eps=eps)
+        direction = scale_by_rms(decay=0.99, eps=eps)
+    elif name == "rmsprop_tf":  # eps inside the square root, statistics start at 1 (TF1)
+        direction = optax.scale_by_rms(decay=0.99, eps=eps, initial_scale=1.0)
     elif name == "sgd":
         direction = optax.identity()
     else:
         raise ValueError(f"unknown optimizer {name!r}; choose {', '.join(OPTIMIZERS)}")
-    return optax.chain(optax.clip_by_global_norm(max_grad_norm), direction)
+    if clip == "global":
+        clipping = optax.clip_by_global_norm(max_grad_norm)
+    elif clip == "per_network":
+        clipping = clip_per_network(max_grad_norm)
+    else:
+        raise ValueError(f"unknown grad_clip {clip!r}; choose {', '.join(GRAD_CLIPS)}")
+    return optax.chain(clipping, direction)
 
 
 def optimizer_fn(config, name: str | None = None):
     """`tx(hp)`: the config's optimizer (its `optimizer` field, else `name`, else Adam) with
-    the gradient clip `hp["max_grad_norm"]`, a traced hyper-parameter."""
+    the gradient clip `hp["max_grad_norm"]` (per network where the config's `grad_clip` says
+    so) and the epsilon `hp["opt_eps"]` (1e-5 where the config has none): traced
+    hyper-parameters."""
     name = name or getattr(config, "optimizer", "adam")
-    return lambda hp: make_optimizer(name, hp["max_grad_norm"])
+    clip = getattr(config, "grad_clip", "global")
+    return lambda hp: make_optimizer(name, hp["max_grad_norm"], hp.get("opt_eps", 1e-5), clip)
 
 
 def learning_rate(lr, updates, num_updates: int | None, anneal: bool):
@@ -139,16 +185,38 @@ class ActorCritic:
     variance, count over every observation collected so far, clipped to +-10), kept in
     `params["obs_norm"]`: so they are part of the training state (checkpointed, vmapped over
     seeds) and of the policy params used for evaluation. Gradients never reach them (the
-    optimizer's step for them is exactly zero); `update_obs_norm` folds a new batch in."""
+    optimizer's step for them is exactly zero); `update_obs_norm` folds a new batch in.
 
-    def __init__(self, vec_env, hidden, activation, normalize_obs: bool = False):
+    Continuous actions: a Gaussian whose log-std starts at `init_log_std`. Unsquashed, its
+    samples are clipped into the action bounds by the env's wrapper; with `squash`, a
+    `TanhNormal` whose pre-squash samples u the agents store and learn from, and whose action
+    is low + (tanh(u) + 1) (high - low) / 2 (`to_env`)."""
+
+    def __init__(self, vec_env, hidden, activation, normalize_obs: bool = False,
+                 init_log_std: float = 0.0, squash: bool = False):
         image = len(vec_env.obs_shape) == 3  # [C, H, W] frames (Atari): two Nature CNNs
+        self.squash = bool(squash) and not vec_env.discrete
+        if self.squash:
+            space = vec_env.action_space
+            self.low, self.high = np.asarray(space.low), np.asarray(space.high)
+            if not (np.all(np.isfinite(self.low)) and np.all(np.isfinite(self.high))):
+                raise ValueError("squash needs an action space with finite bounds")
         self.policy = PolicyNet(vec_env.action_dim, vec_env.discrete, tuple(hidden), activation,
-                                image=image)
+                                init_log_std=float(init_log_std), image=image,
+                                squash=self.squash)
         self.value = ValueNet(tuple(hidden), activation, image=image)
         self.obs_shape = vec_env.obs_shape
         self.discrete = vec_env.discrete
         self.normalize_obs = normalize_obs
+
+    @classmethod
+    def for_config(cls, vec_env, config, normalize_obs: bool | None = None):
+        """The actor-critic a config's fields describe (hidden, activation, normalize_obs,
+        init_log_std, squash)."""
+        if normalize_obs is None:
+            normalize_obs = getattr(config, "normalize_obs", False)
+        return cls(vec_env, config.hidden, config.activation, normalize_obs,
+                   getattr(config, "init_log_std", 0.0), getattr(config, "squash", False))
 
     def init(self, key):
         k1, k2 = jax.random.split(key)
@@ -173,12 +241,20 @@ class ActorCritic:
     def values(self, params, obs):
         return self.value.apply(params["value"], self._obs(params, obs))
 
+    def to_env(self, action):
+        """The env's action for a stored one: the squashed and rescaled u with `squash`, else
+        the action itself."""
+        if not self.squash:
+            return action
+        return self.low + (jnp.tanh(action) + 1.0) * 0.5 * (self.high - self.low)
+
     def sample(self, params, key, obs):
-        """-> (action, log_prob) for a batch of observations."""
+        """-> (action, log_prob) for a batch of observations; the action as stored (the
+        pre-squash u with `squash`: `to_env` gives the env's)."""
         dist = self.dist(params, obs)
         action = dist.sample(key)
         return action, dist.log_prob(action)
 
     def act(self, params, obs, key, greedy=False):
         dist = self.dist(params, obs)
-        return dist.mode() if greedy else dist.sample(key)
+        return self.to_env(dist.mode() if greedy else dist.sample(key))

@@ -22,6 +22,11 @@ hover to the limit, episodic batches landed 21 of 50 in one seed, 2,000-step win
 
 Baselines: "value" (a learned V(s), trained on the same returns), "mean" (the batch mean return)
 or "none". `normalize_returns` standardises the advantages per batch.
+
+Episodes cut by the env's time limit (truncated, not terminated) have no complete return: with
+the value baseline their return is bootstrapped from V(s) of the observation at the cut (each
+step's return is its rewards to the cut plus gamma^k V(s_cut)); without one, their steps are
+left out of the loss. `normalize_obs` and `normalize_rewards` as in A2C.
 """
 
 from __future__ import annotations
@@ -40,7 +45,7 @@ from jaxrl.agents.common import (
     num_updates_for,
     optimizer_fn,
 )
-from jaxrl.agents.on_policy import init_state
+from jaxrl.agents.on_policy import OnPolicyOptions, init_state, normalize_rewards
 from jaxrl.algorithm import Algorithm, field, make_algorithm
 from jaxrl.rollout import EnvCarry, Transition, episode_metrics, rollout, vec_env_for
 
@@ -48,7 +53,7 @@ BASELINES = ("value", "mean", "none")
 
 
 @dataclasses.dataclass(frozen=True)
-class ReinforceConfig:
+class ReinforceConfig(OnPolicyOptions):
     num_envs: int = field(16, "parallel environments")
     rollout_len: int = field(0, "env steps per env between updates (0: the env's episode "
                                 "limit, and at least 500 when not episodic)")
@@ -58,27 +63,38 @@ class ReinforceConfig:
     normalize_returns: bool = field(True, "standardise the advantages per batch")
     hidden: tuple[int, ...] = field((64, 64), "hidden layer widths")
     activation: str = field("tanh", "activation: tanh, relu, elu, gelu or silu")
+    normalize_obs: bool = field(False, "standardise observations by running statistics")
     anneal_lr: bool = field(False, "decay the learning rate linearly to 0 over the run")
     lr: float = field(3e-3, "learning rate", low=0.0, low_open=True)
     gamma: float = field(0.99, "discount factor", low=0.0, low_open=True, high=1.0)
     ent_coef: float = field(0.0, "entropy bonus coefficient", low=0.0)
     vf_coef: float = field(0.5, "value loss coefficient (baseline=value)", low=0.0)
-    max_grad_norm: float = field(1.0, "global gradient-norm clip", low=0.0, low_open=True)
+    max_grad_norm: float = field(1.0, "gradient-norm clip (see grad_clip)", low=0.0,
+                                 low_open=True)
     zero_means_unset: ClassVar[tuple[str, ...]] = ("rollout_len",)  # 0: the episode limit
 
 
-def monte_carlo_returns(traj: Transition, gamma):
-    """(returns [T, N], complete [T, N]): discounted return-to-go within each episode, and
-    whether the step's episode ends inside the rollout (its return is complete)."""
+def monte_carlo_returns(traj: Transition, gamma, bootstrap=None):
+    """(returns [T, N], complete [T, N], cut [T, N]): discounted return-to-go within each
+    episode; whether the step's episode ends inside the rollout; and whether that end is a
+    time-limit cut (truncated, not terminated). `bootstrap` [T, N], V(next_obs): added as
+    gamma V at each cut, so that a cut episode's returns continue past it."""
     done = (traj.terminated | traj.truncated).astype(jnp.float32)
-    returns = losses.discounted_returns(traj.reward, gamma * (1.0 - done), jnp.zeros_like(done[0]))
+    cut_here = traj.truncated & ~traj.terminated
+    reward = traj.reward
+    if bootstrap is not None:
+        reward = reward + gamma * cut_here * bootstrap
+    returns = losses.discounted_returns(reward, gamma * (1.0 - done), jnp.zeros_like(done[0]))
 
-    def seen_end(later, d):
-        now = jnp.maximum(d, later)
+    def closing_end(later, xs):  # (seen an end, that end is a cut), carried back in time
+        d, c = xs
+        now = (jnp.maximum(d, later[0]), jnp.where(d > 0, c, later[1]))
         return now, now
 
-    _, complete = jax.lax.scan(seen_end, jnp.zeros_like(done[0]), done, reverse=True)
-    return returns, complete.astype(bool)
+    zeros = jnp.zeros_like(done[0])
+    _, (complete, cut) = jax.lax.scan(closing_end, (zeros, zeros),
+                                      (done, cut_here.astype(jnp.float32)), reverse=True)
+    return returns, complete.astype(bool), cut.astype(bool)
 
 
 def episode_starts(traj: Transition):
@@ -89,7 +105,7 @@ def episode_starts(traj: Transition):
     return jax.lax.cummax(jnp.where(began, t, 0), axis=0)
 
 
-def reinforce_loss(ac, params, traj, returns, mask, hp, baseline, normalize):
+def reinforce_loss(ac, params, traj, returns, mask, hp, baseline, normalize, key=None):
     dist = ac.dist(params, traj.obs)
     log_prob = dist.log_prob(traj.action)
     metrics = {}
@@ -106,7 +122,7 @@ def reinforce_loss(ac, params, traj, returns, mask, hp, baseline, normalize):
     if normalize:
         adv = losses.normalize(adv, mask)
     pg = losses.policy_gradient_loss(log_prob, adv, mask)
-    ent = -losses.entropy_loss(dist.entropy(), mask)
+    ent = -losses.entropy_loss(dist.entropy(key), mask)
     loss = pg + hp["vf_coef"] * vl - hp["ent_coef"] * ent
     metrics.update(loss=loss, policy_loss=pg, entropy=ent, used_fraction=jnp.mean(mask))
     return loss, metrics
@@ -127,7 +143,7 @@ def make(env, env_params, config: ReinforceConfig = ReinforceConfig(),
                          "(--rollout-len 0 takes the limit)")
     latest_start = rollout_len - limit if config.episodic else None
     vec_env = vec_env_for(env, env_params, config.num_envs)
-    ac = ActorCritic(vec_env, config.hidden, config.activation)
+    ac = ActorCritic.for_config(vec_env, config)
     num_updates = num_updates_for(total_steps, config.num_envs * rollout_len)
 
     tx = optimizer_fn(config, "adam")
@@ -143,23 +159,31 @@ def make(env, env_params, config: ReinforceConfig = ReinforceConfig(),
             k_reset, k_roll = jax.random.split(k_roll)
             obs, env_state = vec_env.reset(k_reset)
             env_start = EnvCarry(env_state, obs)
-        env_carry, traj = rollout(vec_env, policy, env_start, k_roll, rollout_len)
-        returns, mask = monte_carlo_returns(traj, state.hp["gamma"])
+        env_carry, traj = rollout(vec_env, policy, env_start, k_roll, rollout_len, ac.to_env)
+        reward_norm, traj = normalize_rewards(state, traj)  # identity unless normalize_rewards
+        params = ac.update_obs_norm(state.params, traj.obs)  # identity unless normalize_obs
+        value_baseline = config.baseline == "value"
+        bootstrap = ac.values(params, traj.next_obs) if value_baseline else None
+        returns, mask, cut = monte_carlo_returns(traj, state.hp["gamma"], bootstrap)
+        if not value_baseline:  # nothing to continue a cut episode's return with
+            mask = mask & ~cut
         if config.episodic:  # only episodes sure to end in the window: their length picks none
             counted = episode_starts(traj) <= latest_start
             mask = mask & counted
             traj = traj.replace(episode_done=traj.episode_done & counted)
         if vec_env.masks_steps:  # a batch env's reset step (Atari) is no transition of the game
             mask = mask & traj.valid
+        _, k_ent = jax.random.split(jax.random.fold_in(k_roll, 1))
         grads, metrics = jax.grad(reinforce_loss, argnums=1, has_aux=True)(
-            ac, state.params, traj, returns, mask, state.hp, config.baseline,
-            config.normalize_returns,
+            ac, params, traj, returns, mask, state.hp, config.baseline,
+            config.normalize_returns, k_ent,
         )
         lr = learning_rate(state.hp["lr"], state.updates, num_updates, config.anneal_lr)
-        params, opt_state = apply_gradients(tx(state.hp), grads, state.opt_state, state.params, lr)
+        params, opt_state = apply_gradients(tx(state.hp), grads, state.opt_state, params, lr)
         metrics.update(episode_metrics(traj))
         state = state.replace(
-            params=params, opt_state=opt_state, env=env_carry, key=key, updates=state.updates + 1
+            params=params, opt_state=opt_state, env=env_carry, key=key, updates=state.updates + 1,
+            reward_norm=reward_norm,
         )
         return state, metrics
 

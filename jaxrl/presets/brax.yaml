@@ -17,17 +17,22 @@ brax-ant:
     clip_eps: 0.3
     gae_lambda: 0.95
     max_grad_norm: 1.0
+    grad_clip: global  # as measured (7,138 greedy)
     hidden: [256, 256]
     activation: silu
   a2c:
-    total_steps: 50000000
-    num_envs: 4096
-    rollout_len: 5
+    total_steps: 100000000
+    num_envs: 2048
+    rollout_len: 16
+    num_minibatches: 8
     gamma: 0.97
     lr: 0.0003
-    ent_coef: 0.01
-    reward_scale: 10.0
+    opt_eps: 1.0e-8
+    ent_coef: 0.001
     normalize_obs: true
+    normalize_rewards: true
+    squash: true
+    init_log_std: -0.5
     gae_lambda: 0.95
     normalize_advantages: true
     max_grad_norm: 1.0

@@ -10,13 +10,14 @@ CartPole-v1:
     total_steps: 1000000
     lr: 0.001
     normalize_advantages: true
+    normalize_rewards: true
     ent_coef: 0.003
   reinforce:
     total_steps: 500000
     lr: 0.005
   a3c:
     total_steps: 500000
-    lr: 0.0005
+    lr: 0.004  # each of the 8 actors' pushes steps lr / 8 (scale_lr)
     optimizer: adam
   dqn:
     total_steps: 80000

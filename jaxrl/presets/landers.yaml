@@ -16,21 +16,24 @@ LunarLander-v3:
   a2c:
     total_steps: 10000000
     num_envs: 256
-    rollout_len: 8
+    rollout_len: 16
+    num_minibatches: 4
+    gamma: 0.999
     gae_lambda: 0.95
     normalize_advantages: true
-    lr: 0.001
-    anneal_lr: true
+    normalize_rewards: true
+    lr: 0.0005
     ent_coef: 0.01
   a3c:
-    total_steps: 5000000
+    total_steps: 10000000
     num_actors: 16
-    envs_per_actor: 4
+    envs_per_actor: 16
     t_max: 16
+    gamma: 0.999
     gae_lambda: 0.95
-    normalize_advantages: true
+    normalize_rewards: true
     optimizer: adam
-    lr: 0.0005
+    lr: 0.001
   reinforce:
     total_steps: 12000000
     num_envs: 256
@@ -70,21 +73,26 @@ MarsLander-v0:
     anneal_lr: true
     ent_coef: 0.01
   a3c:
-    total_steps: 10000000
-    num_actors: 16
-    envs_per_actor: 4
-    t_max: 16
-    gae_lambda: 0.95
-    normalize_advantages: true
-    optimizer: adam
-    lr: 0.0005
-  reinforce:
     total_steps: 20000000
+    num_actors: 16
+    envs_per_actor: 16
+    t_max: 16
+    gamma: 0.99
+    gae_lambda: 0.95
+    normalize_obs: true
+    normalize_rewards: true
+    optimizer: adam
+    lr: 0.001
+    env_params: {observe_rest: true}
+  reinforce:
+    total_steps: 30000000
     num_envs: 256
-    rollout_len: 1000
-    lr: 0.024
+    rollout_len: 500
+    normalize_obs: true
+    lr: 0.01
+    gamma: 0.99
     ent_coef: 0.0
-    episodic: true
+    env_params: {observe_rest: true}
 MarsLanderContinuous-v0:
   ddpg:
     total_steps: 1000000
