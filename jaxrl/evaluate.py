@@ -27,7 +27,6 @@ from jaxrl.episodes import (  # noqa: F401  (the building blocks, under their ol
 
 
 def main(argv=None) -> int:
-    import argparse
     import dataclasses
     import json
     import os
@@ -40,10 +39,10 @@ def main(argv=None) -> int:
     from jaxrl.config import ConfigError
     from jaxrl.best import FILE as BEST_FILE
     from jaxrl.best import or_final
-    from jaxrl.flags import parse_args
+    from jaxrl.flags import OneLineParser, parse_args
     from jaxrl.run import evaluate_policy, restore_states, setup
 
-    p = argparse.ArgumentParser(
+    p = OneLineParser(  # a bad flag is one "jaxrl.evaluate: error:" line and exit 2, as jaxrl.train's
         prog="python -m jaxrl.evaluate", allow_abbrev=False,
         description="Greedy episodes from a run folder's newest checkpoint: return and success "
                     "rate per seed (eval.json), and a GIF of one episode for envs that render. "
@@ -69,12 +68,8 @@ def main(argv=None) -> int:
                    help="evaluate each seed's best policy (best_policy.msgpack, written by a "
                         "run trained with --keep-best) instead of the newest checkpoint; "
                         "writes eval_best.json (eval_best_sampled.json with --sampled)")
-    args = p.parse_args(argv)
-    if not args.no_compile_cache:
-        from jaxrl.run import enable_compile_cache
-
-        enable_compile_cache()
     try:
+        args = p.parse_args(argv)
         config = os.path.join(args.run_dir, "config.json")
         if not os.path.isfile(config):
             raise ConfigError(f"{args.run_dir}: no config.json, so not a run folder")
@@ -99,6 +94,10 @@ def main(argv=None) -> int:
     except ConfigError as e:
         print(f"jaxrl.evaluate: error: {e}", file=sys.stderr)
         return 2
+    if not args.no_compile_cache:
+        from jaxrl.run import enable_compile_cache
+
+        enable_compile_cache()
     states = s.trainer.init(jax.random.key(run.seed), s.hp, seeds_per_member=run.num_seeds)
     if args.best:
         params, extra = checkpoint.load_tree(

@@ -86,7 +86,9 @@ def join_negative_values(argv: list[str]) -> list[str]:
     return out
 
 
-class _Parser(argparse.ArgumentParser):
+class OneLineParser(argparse.ArgumentParser):
+    """argparse whose errors raise ConfigError: the CLIs print them as one line and exit 2."""
+
     def error(self, message):  # one line, exit code 2
         raise ConfigError(message)
 
@@ -96,7 +98,7 @@ def build_parser(algo: str, env: str = DEFAULT_ENV) -> argparse.ArgumentParser:
     preset's where there is one)."""
     cfg_cls = algo_config_class(algo)
     tuned = preset(algo, env)
-    p = _Parser(
+    p = OneLineParser(
         prog="python -m jaxrl.train",
         description="Train a jaxrl agent on a JAX environment, vmapped over seeds. With no "
         "arguments: PPO on CartPole-v1, then a greedy evaluation and a run folder with "
