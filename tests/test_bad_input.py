@@ -11,14 +11,11 @@ import io
 import os
 
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
-hypothesis = pytest.importorskip("hypothesis")
-from hypothesis import HealthCheck, given, settings  # noqa: E402
-from hypothesis import strategies as st  # noqa: E402
+from jaxrl.config import ALGORITHMS
 
-from jaxrl.config import ALGORITHMS  # noqa: E402
-
-pytestmark = pytest.mark.slow
 
 ENVS = ["CartPole-v1", "Acrobot-v1", "MountainCar-v0", "Pendulum-v1",
         "MountainCarContinuous-v0", "LunarLander-v3", "MarsLander-v0", "no-such-env-v0"]

@@ -50,7 +50,7 @@ from jaxrl.agents.on_policy import (
     OnPolicyOptions,
     actor_critic_loss,
     advantages,
-    reward_norm_apply,
+    normalize_rewards,
     reward_norm_init,
 )
 from jaxrl.algorithm import Algorithm, field, hyperparams, make_algorithm
@@ -148,8 +148,9 @@ def make(env, env_params, config: A3CConfig = A3CConfig(), total_steps: int | No
             key=jax.random.fold_in(key, 1 << 20), hp=hp, updates=jnp.int32(0),
             version=jnp.int32(0), pulled_version=jnp.zeros(K, jnp.int32),
             pushes=jnp.zeros(K, jnp.int32),
-            reward_norm=jax.vmap(lambda _: reward_norm_init(config.envs_per_actor))(
-                jnp.arange(K)) if config.normalize_rewards else None,
+            reward_norm=jax.tree.map(lambda x: jnp.broadcast_to(x, (K, *x.shape)),
+                                     reward_norm_init(config.envs_per_actor))
+            if config.normalize_rewards else None,
         )
 
     def actor_gradient(local_params, env_carry, key, reward_norm, hp):
@@ -159,10 +160,7 @@ def make(env, env_params, config: A3CConfig = A3CConfig(), total_steps: int | No
         _, k_ent = jax.random.split(jax.random.fold_in(k_roll, 1))
         policy = lambda k, obs: ac.sample(local_params, k, obs)  # noqa: E731
         env_carry, traj = rollout(vec_env, policy, env_carry, k_roll, config.t_max, ac.to_env)
-        if reward_norm is not None:
-            reward_norm, reward = reward_norm_apply(
-                reward_norm, traj.reward, traj.terminated | traj.truncated, hp["gamma"])
-            traj = traj.replace(reward=reward)
+        reward_norm, traj = normalize_rewards(reward_norm, traj, hp["gamma"])  # or identity
         local_params = ac.update_obs_norm(local_params, traj.obs)  # identity unless normalize_obs
         adv, targets = advantages(ac, local_params, traj, hp)
         grads, metrics = jax.grad(actor_critic_loss, argnums=1, has_aux=True)(

@@ -81,13 +81,13 @@ def reward_norm_apply(stats: dict, reward, done, gamma):
     return jax.lax.scan(step, stats, (reward, done.astype(jnp.float32)))
 
 
-def normalize_rewards(state: OnPolicyState, traj: Transition):
-    """(reward_norm, traj): the trajectory's rewards scaled by the state's normaliser, and the
-    normaliser updated; both unchanged without one."""
-    if state.reward_norm is None:
+def normalize_rewards(stats: dict | None, traj: Transition, gamma):
+    """(stats, traj): the trajectory's rewards scaled by the reward normaliser `stats`
+    (`reward_norm_apply`) and the statistics updated; both unchanged where `stats` is None
+    (no normalize_rewards)."""
+    if stats is None:
         return None, traj
-    stats, reward = reward_norm_apply(state.reward_norm, traj.reward,
-                                      traj.terminated | traj.truncated, state.hp["gamma"])
+    stats, reward = reward_norm_apply(stats, traj.reward, traj.terminated | traj.truncated, gamma)
     return stats, traj.replace(reward=reward)
 
 

@@ -83,7 +83,8 @@ def make(env, env_params, config: PPOConfig = PPOConfig(), total_steps: int | No
         policy = lambda k, obs: ac.sample(state.params, k, obs)  # noqa: E731
         env_carry, traj = rollout(vec_env, policy, state.env, k_roll, config.rollout_len,
                                   ac.to_env)
-        reward_norm, traj = normalize_rewards(state, traj)  # identity unless normalize_rewards
+        # identity unless normalize_rewards
+        reward_norm, traj = normalize_rewards(state.reward_norm, traj, state.hp["gamma"])
         params = ac.update_obs_norm(state.params, traj.obs)  # identity unless normalize_obs
         adv, targets = advantages(ac, params, traj, state.hp)
         flat = jax.tree.map(lambda x: x.reshape((batch_size, *x.shape[2:])), (traj, adv, targets))

@@ -160,7 +160,8 @@ def make(env, env_params, config: ReinforceConfig = ReinforceConfig(),
             obs, env_state = vec_env.reset(k_reset)
             env_start = EnvCarry(env_state, obs)
         env_carry, traj = rollout(vec_env, policy, env_start, k_roll, rollout_len, ac.to_env)
-        reward_norm, traj = normalize_rewards(state, traj)  # identity unless normalize_rewards
+        # identity unless normalize_rewards
+        reward_norm, traj = normalize_rewards(state.reward_norm, traj, state.hp["gamma"])
         params = ac.update_obs_norm(state.params, traj.obs)  # identity unless normalize_obs
         value_baseline = config.baseline == "value"
         bootstrap = ac.values(params, traj.next_obs) if value_baseline else None

@@ -20,7 +20,7 @@ brax-ant:
     grad_clip: global  # as measured (7,138 greedy)
     hidden: [256, 256]
     activation: silu
-  a2c:
+  a2c:  # a starting point, not yet measured (docs/benchmarks.md has the command)
     total_steps: 100000000
     num_envs: 2048
     rollout_len: 16

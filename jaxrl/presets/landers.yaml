@@ -13,8 +13,8 @@ LunarLander-v3:
     hidden: [256, 256]
     exploration_fraction: 0.12
     eps_end: 0.1
-  a2c:
-    total_steps: 10000000
+  a2c:  # a starting point, not yet measured (docs/benchmarks.md has the command)
+    total_steps: 6000000
     num_envs: 256
     rollout_len: 16
     num_minibatches: 4
@@ -23,9 +23,10 @@ LunarLander-v3:
     normalize_advantages: true
     normalize_rewards: true
     lr: 0.0005
+    anneal_lr: true
     ent_coef: 0.01
-  a3c:
-    total_steps: 10000000
+  a3c:  # a starting point, not yet measured (docs/benchmarks.md has the command)
+    total_steps: 6000000
     num_actors: 16
     envs_per_actor: 16
     t_max: 16
@@ -34,6 +35,7 @@ LunarLander-v3:
     normalize_rewards: true
     optimizer: adam
     lr: 0.001
+    anneal_lr: true
   reinforce:
     total_steps: 12000000
     num_envs: 256
@@ -72,7 +74,7 @@ MarsLander-v0:
     lr: 0.001
     anneal_lr: true
     ent_coef: 0.01
-  a3c:
+  a3c:  # a starting point, not yet measured (docs/benchmarks.md has the command)
     total_steps: 20000000
     num_actors: 16
     envs_per_actor: 16
@@ -84,7 +86,7 @@ MarsLander-v0:
     optimizer: adam
     lr: 0.001
     env_params: {observe_rest: true}
-  reinforce:
+  reinforce:  # a starting point, not yet measured (docs/benchmarks.md has the command)
     total_steps: 30000000
     num_envs: 256
     rollout_len: 500
