@@ -2,9 +2,11 @@
 flag and env param end either in a normal start or in exactly one "error:" line with exit 2, no
 traceback, and nothing written.
 
-A normal start is a run that passed every check and built its training state (the memory check
-included): the test stops it where the training program would compile, so that 300 lists take
-seconds each, not a compile each; `test_cli` and `test_learning` run such starts to the end."""
+A normal start is a run that passed every check and whose training state was traced and found
+to fit the device's memory: the test stops it there, before anything compiles, so that 300
+lists take a fraction of a second each rather than a compile each (a lander's is tens of
+seconds); `test_cli` and `test_learning` run such starts to the end, and `test_cli` the check of
+the compiled program's memory."""
 
 import contextlib
 import io
@@ -31,7 +33,7 @@ WORDS = st.sampled_from(["adam", "rmsprop", "global", "per_network", "tanh", "re
 
 
 class Started(Exception):
-    """Raised where the training program would compile: the run started normally."""
+    """Raised once the training state is found to fit: the run started normally."""
 
 
 def _flag_values(action):
@@ -118,12 +120,16 @@ def _check_error(rc, err, prog, argv):
 
 @pytest.fixture
 def stop_at_compile(monkeypatch):
-    from jaxrl import loop
+    from jaxrl import run
 
-    def started(self, *args, **kwargs):
-        raise Started
+    check_fits = run.check_fits
 
-    monkeypatch.setattr(loop.Trainer, "compile", started)
+    def checked_then_started(need, what):
+        check_fits(need, what)  # a state too big still ends in its one error line
+        if what == "the training state":
+            raise Started
+
+    monkeypatch.setattr(run, "check_fits", checked_then_started)
 
 
 @settings(max_examples=int(os.environ.get("JAXRL_ARGV_EXAMPLES", 320)), deadline=None, derandomize=True,

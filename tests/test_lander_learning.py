@@ -36,7 +36,8 @@ def test_dqn_beats_a_random_policy_on_each_lander(env_id, tmp_path):
     extra = SHORT_RUN + ENV_FLAGS.get(env_id, "")
     results = landers.main(["--runs", f"dqn:{env_id}", "--seeds", "1", "--total-steps", "30000",
                             "--eval-episodes", "16", "--extra", extra,
-                            "--out", str(tmp_path), "--json", str(tmp_path / "landers.json")])
+                            "--out", str(tmp_path), "--json", str(tmp_path / "landers.json"),
+                            "--results", str(tmp_path / "records.json")])
     (row,) = results["rows"]
     print(env_id, row)
     assert row["env"] == env_id and row["seeds"] == 1 and row["env_steps_per_seed"] >= 30_000
@@ -49,6 +50,13 @@ def test_dqn_beats_a_random_policy_on_each_lander(env_id, tmp_path):
     run, cfg, _ = parse_args(["--config", str(tmp_path / f"{env_id}_dqn" / "config.json")])
     assert (run.algo, run.env, run.total_steps, cfg.num_envs) == ("dqn", env_id, 30_000, 8)
     assert (tmp_path / "landers.json").exists()
+    import json
+
+    import records  # benchmarks/records.py: the run's record, in the file it was given
+
+    (record,) = json.load(open(tmp_path / "records.json"))
+    assert records.problems(record) == [] and record["seeds"] == 1, record
+    assert record["return_per_seed"][0] == pytest.approx(row["eval_return_mean"], abs=1e-3)
     assert row["eval_return_mean"] >= RANDOM_POLICY_RETURN[env_id] + MARGIN, row
     if env_id.startswith("MarsLander"):
         # benchmarks/mars_rest.py reads the same run folder (a short look: its numbers mean
