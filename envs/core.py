@@ -182,6 +182,16 @@ class Env:
     def check_params(self, params: EnvParams) -> None:
         """Raise a one-line ValueError for params out of their range (`envs.make` calls it)."""
 
+    def check_ranges(self, params: EnvParams, positive=(), non_negative=()) -> None:
+        """The common ranges, for `check_params`: the named params > 0 (lengths, masses, rates),
+        >= 0 (frictions). Arrays (a batch of params) are checked element-wise."""
+        for names, ok, word in ((positive, lambda v: v > 0, "> 0"),
+                                (non_negative, lambda v: v >= 0, ">= 0")):
+            for name in names:
+                value = getattr(params, name)
+                if not bool(jnp.all(ok(jnp.asarray(value)))):
+                    raise ValueError(f"param {name!r} of {self.id} must be {word}, got {value}")
+
     def observation_space(self, params: EnvParams) -> Space:
         raise NotImplementedError
 

@@ -1,5 +1,6 @@
 """Checkpoints survive a crash: a killed run resumes to the same final state, bit for bit (CPU)."""
 
+import dataclasses
 import os
 import signal
 import subprocess
@@ -11,6 +12,7 @@ import pytest
 
 import envs
 from jaxrl import checkpoint
+from jaxrl.config import preset
 from jaxrl.loop import make_train
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -52,7 +54,10 @@ def _check_the_best_policy_is_its_best_chunks(run_dir):
                     -np.inf)
     ret = np.where(rows["episodes"] > 0, rows["episode_return"], -np.inf)
     want = int(np.lexsort((-rows["chunk"], ret, rate))[-1])  # the first of any tie
-    algo = a2c.make(*envs.make("CartPole-v1"), a2c.A2CConfig())
+    # The config the CLI ran: CartPole's A2C preset (its reward normaliser is in the state).
+    values = {k: v for k, v in preset("a2c", "CartPole-v1").items()
+              if k in {f.name for f in dataclasses.fields(a2c.A2CConfig)}}
+    algo = a2c.make(*envs.make("CartPole-v1"), a2c.A2CConfig(**values))
     template = make_train(algo, 1, 25).init(jax.random.key(0))
     saved = checkpoint.restore(os.path.join(run_dir, "checkpoints", f"ckpt_{want:07d}.msgpack"),
                                template)

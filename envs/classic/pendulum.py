@@ -68,6 +68,11 @@ class Pendulum(Env):
             [jnp.cos(state.theta), jnp.sin(state.theta), state.theta_dot]
         ).astype(jnp.float32)
 
+    def check_params(self, params):
+        # The dynamics divide by the mass and the length; a torque bound below 0 is no range.
+        self.check_ranges(params, positive=("m", "l"),
+                          non_negative=("max_speed", "max_torque", "dt"))
+
     def observation_space(self, params):
         high = jnp.array([1.0, 1.0, params.max_speed], jnp.float32)
         return Box(-high, high, (3,))

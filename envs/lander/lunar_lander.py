@@ -185,6 +185,14 @@ class LunarLander(Env):
     def default_params(self) -> LunarLanderParams:
         return LunarLanderParams()
 
+    def check_params(self, params):
+        # Box2D's own asserts: shapes of positive size and density, frictions >= 0 (their
+        # product's square root mixes a leg's with the ground's), a positive step rate and scale.
+        self.check_ranges(params, positive=("fps", "scale", "chunks", "leg_w", "leg_h",
+                                            "hull_density", "leg_density", "viewport_w",
+                                            "viewport_h"),
+                          non_negative=("leg_friction", "ground_friction"))
+
     # -- spaces --------------------------------------------------------------------------------
     def observation_space(self, params):
         high = jnp.array([2.5, 2.5, 10.0, 10.0, 2 * math.pi, 10.0, 1.0, 1.0], jnp.float32)

@@ -192,6 +192,8 @@ class MarsLander(LunarLander):
         return Box(-jnp.inf, jnp.inf, (n,))
 
     def check_params(self, params):
+        super().check_params(params)
+        self.check_ranges(params, positive=("lookahead_spacing",), non_negative=("roughness",))
         if not params.flag_speed >= 0:
             raise ValueError(f"param 'flag_speed' of {self.id} must be >= 0 (m/s; 0: a still "
                              f"flag), got {params.flag_speed}")
