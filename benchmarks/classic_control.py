@@ -32,7 +32,7 @@ PAIRS = [("dqn", "MountainCar-v0"), ("dqn", "Acrobot-v1"), ("dqn", "CartPole-v1"
 # The other classic-control presets (no report to compare with), chosen with --pairs algo:env.
 OTHER_PAIRS = [("ppo", "CartPole-v1"), ("a2c", "CartPole-v1"), ("reinforce", "CartPole-v1"),
                ("a3c", "CartPole-v1"), ("a2c", "Acrobot-v1"), ("td3", "Pendulum-v1"),
-               ("ppo", "Pendulum-v1")]
+               ("ppo", "Pendulum-v1"), ("sac", "Pendulum-v1")]
 # The report's numbers: 100 episodes, 3 trials (first success episode avg, success ratio avg).
 REPORT = {
     "MountainCar-v0": (3.67, 0.8867),

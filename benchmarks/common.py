@@ -76,7 +76,7 @@ def sampled_eval(run, s, states):
 
 
 # Agents whose policy is a distribution: they are also evaluated with sampled actions.
-STOCHASTIC = ("reinforce", "a2c", "a3c", "ppo")
+STOCHASTIC = ("reinforce", "a2c", "a3c", "ppo", "sac")
 
 
 def write_json(path: str | None, results: dict) -> None:

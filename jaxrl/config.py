@@ -33,6 +33,8 @@ ALGORITHMS: dict[str, tuple[str, str, tuple[str, ...], str]] = {
              "deep deterministic policy gradient"),
     "td3": ("jaxrl.agents.td3", "TD3Config", ("continuous",),
             "twin delayed DDPG (twin critics, target smoothing, delayed actor)"),
+    "sac": ("jaxrl.agents.sac", "SACConfig", ("continuous",),
+            "soft actor-critic (squashed Gaussian, twin critics, tuned temperature)"),
 }
 
 DEFAULT_ALGO = "ppo"

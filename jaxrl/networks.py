@@ -120,6 +120,30 @@ class DeterministicActor(nn.Module):
         return low + (x + 1.0) * 0.5 * (high - low)
 
 
+class SquashedGaussianActor(nn.Module):
+    """obs -> `TanhNormal` with a state-dependent log-std (SAC; Haarnoja et al. 2018): one
+    MLP torso, a mean and a log-std head, the log-std squashed by tanh into
+    [log_std_min, log_std_max] (as CleanRL's SAC), so that it stays bounded without a hard clip
+    that stops its gradient."""
+
+    action_dim: int
+    hidden: Sequence[int] = (256, 256)
+    activation: str = "relu"
+    log_std_min: float = -5.0
+    log_std_max: float = 2.0
+
+    @nn.compact
+    def __call__(self, obs):
+        act = ACTIVATIONS[self.activation]
+        x = obs
+        for width in self.hidden:
+            x = act(nn.Dense(width)(x))
+        mean = nn.Dense(self.action_dim)(x)
+        t = nn.tanh(nn.Dense(self.action_dim)(x))
+        log_std = self.log_std_min + 0.5 * (self.log_std_max - self.log_std_min) * (t + 1.0)
+        return TanhNormal(mean, log_std)
+
+
 class QCritic(nn.Module):
     """(obs, action) -> scalar Q-value (DDPG / TD3)."""
 

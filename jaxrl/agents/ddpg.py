@@ -21,10 +21,10 @@ import jax.numpy as jnp
 from flax import struct
 
 from jaxrl import losses, replay
+from jaxrl.agents import off_policy
 from jaxrl.agents.common import (
     apply_gradients,
     obs_norm_apply,
-    obs_norm_fold,
     obs_norm_init,
     optimizer_fn,
     replay_batch,
@@ -32,7 +32,7 @@ from jaxrl.agents.common import (
 )
 from jaxrl.algorithm import Algorithm, field, hyperparams, make_algorithm
 from jaxrl.networks import DeterministicActor, QCritic
-from jaxrl.rollout import EnvCarry, episode_metrics, rollout, vec_env_for
+from jaxrl.rollout import EnvCarry, episode_metrics, vec_env_for
 
 NOISES = ("gaussian", "ou")
 
@@ -233,28 +233,14 @@ def make(env, env_params, config: DDPGConfig = DDPGConfig(), total_steps: int | 
             a = jnp.where(warm, vec_env.sample_actions(k), a)
             return a, jnp.zeros(obs.shape[0])
 
-        env_carry, traj = rollout(vec_env, policy, state.env, k_roll, 1)
-        items = replay.transitions(traj, done=plan.store_done)
+        state, traj = off_policy.collect(state, vec_env, policy, k_roll, plan.store_done,
+                                         config.normalize_obs)
         # OU noise restarts with each episode.
         done = (traj.terminated[0] | traj.truncated[0])[:, None]
-        state = state.replace(buffer=replay.add(state.buffer, items), env=env_carry, key=key,
-                              noise=jnp.where(done, 0.0, noise))
-        if config.normalize_obs:  # fold in what was observed, before learning from it
-            state = state.replace(obs_norm=obs_norm_fold(state.obs_norm, traj.obs))
-
-        def train(state):
-            steps = state.updates * config.gradient_steps + jnp.arange(config.gradient_steps)
-            state, m = jax.lax.scan(
-                learn, state, (jax.random.split(k_learn, config.gradient_steps), steps),
-                unroll=config.unroll_gradient_steps)
-            return state, jax.tree.map(jnp.mean, m)
-
-        def skip(state):
-            zero = jnp.float32(0.0)
-            return state, {"critic_loss": zero, "q_mean": zero, "actor_loss": zero}
-
-        state, metrics = jax.lax.cond(state.buffer.size >= plan.learning_starts, train, skip,
-                                      state)
+        state = state.replace(key=key, noise=jnp.where(done, 0.0, noise))
+        state, metrics = off_policy.learn_steps(state, learn, k_learn, config.gradient_steps,
+                                                plan.learning_starts,
+                                                config.unroll_gradient_steps)
         metrics.update(episode_metrics(traj))
         return state.replace(updates=state.updates + 1), metrics
 

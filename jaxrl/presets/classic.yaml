@@ -58,6 +58,10 @@ Pendulum-v1:
     n_step: 3
   td3:
     total_steps: 20000
+  sac:  # a gradient step per env step (4 envs, 4 steps), as Stable-Baselines3's SAC
+    total_steps: 20000
+    gradient_steps: 4
+    learning_starts: 1000
   ppo:
     total_steps: 200000
     num_envs: 16
