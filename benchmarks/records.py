@@ -25,6 +25,10 @@ any of `OPTIONAL`:
     source                    (optional) "journal": carried over from the project's older
                               results journal, whose per-seed figures it quotes as printed
     learning_curve            (optional) a PNG beside the records, path from the repository root
+    pbt                       (optional) a population-based training result: {members_per_seed,
+                              interval_chunks}; return_per_seed is then each seed's best member
+                              (picked by its training episodes), not independent seeds of one
+                              config
 
 A throughput record has `kind: "throughput"` and names its peer and the ratio measured in the same
 command (`THROUGHPUT`). `benchmarks/report.py` renders `docs/results.md` from every record.
@@ -42,7 +46,7 @@ import sys
 REQUIRED = ("algo", "env", "env_params", "device", "date", "commit", "command", "seeds",
             "env_steps_per_seed", "wall_seconds", "compile_seconds", "eval_episodes",
             "return_per_seed", "sampled_return_per_seed", "success_per_seed")
-OPTIONAL = ("config", "note", "source", "learning_curve")
+OPTIONAL = ("config", "note", "source", "learning_curve", "pbt")
 THROUGHPUT = ("kind", "what", "env", "device", "date", "commit", "command", "ours", "peer",
               "peer_value", "ours_value", "unit", "ratio")
 
@@ -99,6 +103,22 @@ def training_records(summary: dict, run, command: str, sampled_return_per_seed=N
               "wall_seconds": round(float(summary["train_seconds"]), 1),
               "compile_seconds": round(float(summary["compile_seconds"]), 1),
               "eval_episodes": int(summary["eval_episodes_per_seed"])}
+    pbt = summary.get("pbt")
+    if pbt:  # one record: each seed's best member, marked as a population's
+        best = pbt["best_run_per_seed"]
+        success = summary["eval_success_rate_per_seed"]
+        record = {**common,
+                  "return_per_seed": _round([summary["eval_return_per_seed"][r] for r in best]),
+                  "sampled_return_per_seed": None if sampled_return_per_seed is None
+                  else _round([sampled_return_per_seed[r] for r in best]),
+                  "success_per_seed": None if success is None
+                  else _round([success[r] for r in best], 4),
+                  "pbt": {"members_per_seed": pbt["members_per_seed"],
+                          "interval_chunks": pbt["interval_chunks"]},
+                  "note": note or pbt["note"]}
+        if learning_curve:
+            record["learning_curve"] = learning_curve
+        return [record]
     records = []
     for i, member in enumerate(members):
         part = slice(i * seeds, (i + 1) * seeds)

@@ -52,6 +52,8 @@ def _config(r: dict) -> str:
     parts = [f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}"
              for k, v in (r.get("config") or {}).items()]
     parts += [f"{k}={v}" for k, v in r["env_params"].items()]
+    if r.get("pbt"):
+        parts.insert(0, f"PBT best of {r['pbt']['members_per_seed']} members")
     return ", ".join(parts) or "preset"
 
 

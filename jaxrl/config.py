@@ -11,6 +11,7 @@ import dataclasses
 import functools
 import glob
 import importlib
+import math
 import os
 from typing import Any
 
@@ -89,6 +90,16 @@ class RunConfig:
     # keep_best); 0: by the chunk's training episodes
     keep_best_episodes: int = 0
     out: str | None = None
+    # Population-based training (jaxrl.pbt): pbt members per seed (0: off), exploiting every
+    # pbt_interval chunks; pbt_schedule: replay a PBT member's schedule (pbt_schedule.json).
+    pbt: int = 0
+    pbt_interval: int = 2
+    pbt_fraction: float = 0.25
+    pbt_perturb: tuple = (0.8, 1.25)
+    pbt_resample: float = 0.25
+    pbt_fields: tuple = ()
+    pbt_ranges: dict = dataclasses.field(default_factory=dict)  # {name: (low, high)}
+    pbt_schedule: str | None = None
 
 
 def algo_module(name: str):
@@ -150,6 +161,49 @@ def _check_int_ranges(run: RunConfig, algo_cfg) -> None:
                 if isinstance(v, int) and not isinstance(v, bool) and abs(v) > INT_MAX:
                     raise ConfigError(f"--{f.name.replace('_', '-')} must be at most {INT_MAX:,} "
                                       f"(the training program counts in int32), got {v:,}")
+
+
+def _validate_pbt(run: RunConfig, algo_cfg, batch: bool) -> None:
+    if not (run.pbt or run.pbt_schedule):
+        return
+    from jaxrl import pbt
+
+    if run.pbt and run.pbt_schedule:
+        raise ConfigError("--pbt searches a schedule and --pbt-schedule replays one: not both")
+    if run.sweep:
+        raise ConfigError("--pbt and --pbt-schedule do not combine with --sweep (a population "
+                          "is its own grid: give the ranges with --pbt-range)")
+    if batch:
+        raise ConfigError(f"--pbt needs a JAX env ({run.env} is a batch env: one run per "
+                          "process)")
+    if run.pbt_schedule:
+        schedule = _pbt_call(lambda: pbt.Schedule.load(run.pbt_schedule))
+        bad = [k for s in schedule.segments for k in s
+               if k != "from_chunk" and k not in hyperparams(algo_cfg)]
+        if bad:
+            raise ConfigError(f"--pbt-schedule {run.pbt_schedule}: {bad[0]!r} is not a float "
+                              f"hyper-parameter of {run.algo}")
+        return
+    if run.pbt < 2:
+        raise ConfigError(f"--pbt needs at least 2 members per seed, got {run.pbt}")
+    if run.pbt_interval < 1:
+        raise ConfigError(f"--pbt-interval must be >= 1 chunk, got {run.pbt_interval}")
+    if not 0.0 < run.pbt_fraction <= 0.5:
+        raise ConfigError(f"--pbt-fraction must be in (0, 0.5], got {run.pbt_fraction}")
+    if not 0.0 <= run.pbt_resample <= 1.0:
+        raise ConfigError(f"--pbt-resample must be in [0, 1], got {run.pbt_resample}")
+    if not run.pbt_perturb or not all(math.isfinite(f) and f > 0 for f in run.pbt_perturb):
+        raise ConfigError(f"--pbt-perturb needs positive factors, got {run.pbt_perturb}")
+    _pbt_call(lambda: pbt.search_space(algo_cfg, run.pbt_fields, run.pbt_ranges))
+
+
+def _pbt_call(fn):
+    from jaxrl import pbt
+
+    try:
+        return fn()
+    except pbt.PBTError as e:
+        raise ConfigError(str(e)) from None
 
 
 def validate(run: RunConfig, algo_cfg) -> None:
@@ -245,6 +299,7 @@ def _validate(run: RunConfig, algo_cfg, env, env_params) -> None:
         if algo_cfg.optimizer not in OPTIMIZERS:
             raise ConfigError(
                 f"--optimizer must be one of {', '.join(OPTIMIZERS)}, got {algo_cfg.optimizer!r}")
+    _validate_pbt(run, algo_cfg, batch)
     floats = set(hyperparams(algo_cfg))
     for name, values in run.sweep.items():
         if name not in floats:

@@ -49,6 +49,16 @@ RUN_FLAGS = {
                                 "the final evaluation's) instead of the chunk's training "
                                 "episodes; implies --keep-best"),
     "out": (str, "run folder (default runs/<env>_<algo>_<time>)"),
+    "pbt": (int, "population-based training: N members per seed in one program, the bottom "
+                 "ones copying the state of the top ones and perturbing their hyper-parameters "
+                 "every --pbt-interval chunks; writes pbt.csv, pbt.png and the best member's "
+                 "pbt_schedule.json (0: off)"),
+    "pbt_interval": (int, "chunks between PBT exploit steps"),
+    "pbt_fraction": (float, "share of each population copied (bottom) and copied from (top)"),
+    "pbt_resample": (float, "chance that an explored hyper-parameter is drawn afresh from its "
+                            "range instead of perturbed"),
+    "pbt_schedule": (str, "replay a PBT member's hyper-parameter schedule (a run folder's "
+                          "pbt_schedule.json) as fixed settings on fresh seeds"),
 }
 # Several processes (hosts): jax.distributed; also read from JAX_COORDINATOR_ADDRESS,
 # JAX_NUM_PROCESSES and JAX_PROCESS_ID.
@@ -120,6 +130,15 @@ def build_parser(algo: str, env: str = DEFAULT_ENV) -> argparse.ArgumentParser:
                      help="train a grid over float hyper-parameters in one jitted program, "
                      "e.g. --sweep lr=1e-3,3e-4 --sweep gamma=0.99,0.995 (repeatable); "
                      "writes sweep.csv and sweep.png")
+    run.add_argument("--pbt-fields", metavar="NAME,NAME", help="the float hyper-parameters "
+                     "PBT searches (default: the agent's learning rates, entropy and noise "
+                     "coefficients, gamma and GAE lambda)")
+    run.add_argument("--pbt-range", action="append", metavar="NAME=LOW,HIGH",
+                     help="a searched hyper-parameter's range: the initial members span it and "
+                     "explore stays in it (default: x/10..10x around the config's value, on "
+                     "1 - x for a discount); repeatable, adds NAME to the searched fields")
+    run.add_argument("--pbt-perturb", metavar="F1,F2", help="the factors a perturbation "
+                     "multiplies by, on the parameter's scale (default: 0.8,1.25)")
     run.add_argument("--env-param", action="append", metavar="NAME=VALUE",
                      help="override an env param, e.g. --env-param gravity=9.81 (repeatable)")
     run.add_argument("--config", help="JSON or YAML file of a run (e.g. a run folder's "
@@ -162,6 +181,35 @@ def build_parser(algo: str, env: str = DEFAULT_ENV) -> argparse.ArgumentParser:
             typ = {"int": int, "float": float, "str": str}.get(f.type, type(f.default))
             hp.add_argument(flag, type=typ, help=help_)
     return p
+
+
+def _numbers(text: str, flag: str) -> tuple[float, ...]:
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise ConfigError(f"{flag} expects comma-separated numbers, got {text!r}") from None
+    return values
+
+
+def _parse_pbt_flags(args: dict, file_values: dict, run_values: dict) -> None:
+    """--pbt-fields, --pbt-range (repeatable) and --pbt-perturb into the run's values."""
+    if "pbt_fields" in args:
+        run_values["pbt_fields"] = tuple(f.strip().replace("-", "_")
+                                         for f in args["pbt_fields"].split(",") if f.strip())
+    elif "pbt_fields" in file_values:
+        run_values["pbt_fields"] = tuple(file_values["pbt_fields"])
+    ranges = {k: tuple(v) for k, v in file_values.get("pbt_ranges", {}).items()}
+    for item in args.get("pbt_range", []) or []:
+        name, _, values = item.partition("=")
+        bounds = _numbers(values, "--pbt-range") if values else ()
+        if not name or len(bounds) != 2:
+            raise ConfigError(f"--pbt-range expects NAME=LOW,HIGH, got {item!r}")
+        ranges[name.replace("-", "_")] = bounds
+    run_values["pbt_ranges"] = ranges
+    if "pbt_perturb" in args:
+        run_values["pbt_perturb"] = _numbers(args["pbt_perturb"], "--pbt-perturb")
+    elif "pbt_perturb" in file_values:
+        run_values["pbt_perturb"] = tuple(file_values["pbt_perturb"])
 
 
 def parse_args(argv: list[str]) -> tuple[RunConfig, object, dict]:
@@ -227,6 +275,7 @@ def parse_args(argv: list[str]) -> tuple[RunConfig, object, dict]:
         if not values:
             raise ConfigError(f"--sweep expects NAME=V1,V2,..., got {item!r}")
     run_values["sweep"] = sweep
+    _parse_pbt_flags(args, file_values, run_values)
     unknown = set(file_values) - run_fields - {"algo_config"}
     if unknown:
         raise ConfigError(f"unknown key {sorted(unknown)[0]!r} in --config")

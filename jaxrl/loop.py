@@ -154,14 +154,19 @@ def sweep_hparams(config, sweep: dict, num_seeds: int) -> tuple[dict, list[dict]
 
     sweep: {name: [values]} over float fields of `config`. Returns ({name: [M * S]}, members).
     """
-    base = {k: float(v) for k, v in hyperparams(config).items()}  # Python floats: a list of
-    names = list(sweep)                                          # arrays converts slowly
+    names = list(sweep)
     members = [dict(zip(names, values)) for values in itertools.product(*sweep.values())]
-    hp = {
+    return member_hparams(config, members, num_seeds), members
+
+
+def member_hparams(config, members: list[dict], num_seeds: int) -> dict:
+    """Hyper-parameter leaves {name: [M * S]} of members (each a dict of the values it sets,
+    the config's elsewhere): run r is member r // num_seeds."""
+    base = {k: float(v) for k, v in hyperparams(config).items()}  # Python floats: a list of
+    return {                                                     # arrays converts slowly
         k: jnp.array([m.get(k, v) for m in members for _ in range(num_seeds)], jnp.float32)
         for k, v in base.items()
     }
-    return hp, members
 
 
 def plan_chunks(steps_per_update: int, total_steps: int, updates_per_chunk: int) -> tuple[int, int]:
@@ -196,6 +201,7 @@ def run(
     start_time: float | None = None,
     time_limit: float | None = None,
     stop: Callable[[], bool] | None = None,
+    transforms: Sequence[Callable[[ChunkInfo, object], object]] = (),
 ):
     """Call `trainer.chunk` `num_chunks - start_chunk` times; callbacks see each chunk's metrics.
 
@@ -203,6 +209,9 @@ def run(
     it; with `stop`, after the first chunk at whose end `stop()` is true (a signal asked the run
     to stop). That chunk's `ChunkInfo.last` is True, as the final chunk's always is.
     Returns (final states, list of ChunkInfo). A callback may raise to stop the run.
+    `transforms`, after the callbacks: `(info, states) -> states`, the states the next chunk
+    starts from (population-based training's exploit, a hyper-parameter schedule, the
+    checkpoint of what the next chunk starts from).
     """
     t0 = time.perf_counter() if start_time is None else start_time
     history = []
@@ -222,6 +231,8 @@ def run(
         history.append(info)
         for cb in callbacks:
             cb(info, states)
+        for transform in transforms:
+            states = transform(info, states)
         if info.last:
             break
     return states, history

@@ -280,12 +280,27 @@ def setup(run: RunConfig, algo_cfg):
     updates_per_chunk, num_chunks = loop.plan_chunks(
         algo.steps_per_update, run.total_steps, wanted_chunk
     )
-    hp, members = loop.sweep_hparams(algo_cfg, run.sweep, run.num_seeds)
+    space = schedule = None
+    if run.pbt:  # a population per seed, spread over the searched ranges
+        from jaxrl import pbt
+
+        space = pbt.search_space(algo_cfg, run.pbt_fields, run.pbt_ranges)
+        members = pbt.initial_members(space, run.pbt, run.seed)
+        hp = loop.member_hparams(algo_cfg, members, run.num_seeds)
+    elif run.pbt_schedule:  # every run starts with the schedule's first values
+        from jaxrl import pbt
+
+        schedule = pbt.Schedule.load(run.pbt_schedule)
+        members = [{}]
+        hp = loop.member_hparams(algo_cfg, [schedule.initial()], run.num_seeds)
+    else:
+        hp, members = loop.sweep_hparams(algo_cfg, run.sweep, run.num_seeds)
     num_runs = len(members) * run.num_seeds
     trainer = loop.make_train(algo, num_runs, updates_per_chunk, unroll=run.scan_unroll)
     return types.SimpleNamespace(env=env, env_params=env_params, algo=algo, trainer=trainer, hp=hp,
                                  members=members, num_runs=num_runs, num_chunks=num_chunks,
-                                 updates_per_chunk=updates_per_chunk)
+                                 updates_per_chunk=updates_per_chunk, pbt_space=space,
+                                 schedule=schedule)
 
 
 def restore_states(path: str, fresh, env):
@@ -397,6 +412,13 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
     states = init_program.compile()(*init_args)
     start_chunk = 0
     ckpt_dir = os.path.join(out_dir, "checkpoints") if out_dir else None
+    population = None
+    if run.pbt:
+        from jaxrl import pbt
+
+        population = pbt.PBT(s.pbt_space, run.pbt, run.num_seeds, hp, run.pbt_interval,
+                             run.pbt_fraction, run.pbt_perturb, run.pbt_resample, run.seed,
+                             out_dir if main_process else None)
     if resume and ckpt_dir:
         found = restore_latest_states(ckpt_dir, states, env, report=_warn)
         if found is None:
@@ -404,6 +426,8 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
         else:
             latest, states = found
             start_chunk = checkpoint.chunk_of(latest) + 1
+            if population is not None:
+                population.restore(ckpt_dir, start_chunk - 1)
             if not quiet:
                 print(f"resuming from {latest} (chunk {start_chunk} of {num_chunks})",
                       flush=True)
@@ -446,13 +470,25 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
     def periodic(index):  # chunks whose checkpoint is written inside the loop
         return bool(every) and (index + 1) % every == 0
 
+    def save(index, states):  # PBT's host state first: every checkpoint has its own
+        if population is not None and main_process:
+            population.save(ckpt_dir, index)
+        checkpoint.save(ckpt_dir, index, states, keep=run.keep_checkpoints)
+        if population is not None and main_process:
+            population.prune(ckpt_dir, [checkpoint.chunk_of(p)
+                                        for p in checkpoint.list_checkpoints(ckpt_dir)])
+
+    # After the callbacks, which see the chunk's own states: PBT's exploit or the replayed
+    # schedule, then the checkpoint of the states the next chunk starts from.
+    transforms = [t for t in (population, s.schedule) if t is not None]
     if out_dir:  # every process: the checkpoint's gather is collective
 
         def save_checkpoint(info, states):
             if periodic(info.index):
-                checkpoint.save(ckpt_dir, info.index, states, keep=run.keep_checkpoints)
+                save(info.index, states)
+            return states
 
-        callbacks.append(save_checkpoint)
+        transforms.append(save_checkpoint)
     best = None
     if run.keep_best:
         from jaxrl.best import FILE, BestPolicy
@@ -479,7 +515,8 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
         with stopper or contextlib.nullcontext():
             states, history = loop.run(trainer, states, num_chunks, callbacks,
                                        start_chunk=start_chunk, start_time=t0,
-                                       time_limit=run.time_limit or None, stop=stopper)
+                                       time_limit=run.time_limit or None, stop=stopper,
+                                       transforms=transforms)
             jax.block_until_ready(states)
     finally:
         progress.close()
@@ -494,7 +531,7 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
     last_chunk = start_chunk + chunks_run - 1
     # The last chunk's checkpoint, outside the timing (a large replay buffer takes seconds).
     if out_dir and chunks_run and not periodic(last_chunk):
-        checkpoint.save(ckpt_dir, last_chunk, states, keep=run.keep_checkpoints)
+        save(last_chunk, states)
     if stopper and stopper() and stopped_early:
         raise Interrupted(last_chunk + 1, num_chunks, out_dir, stopper.signum)
     steps_per_seed = (start_chunk + chunks_run) * trainer.steps_per_chunk
@@ -534,6 +571,8 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
              "eval_return_min": round(float(r.min()), 3), "eval_return_max": round(float(r.max()), 3)}
             for m, r in zip(members, per_run)
         ]
+    if population is not None:
+        summary["pbt"] = pbt_summary(run, population, s.members, returns, out_dir, main_process)
     if out_dir and run.sweep and main_process:
         import csv
 
@@ -554,6 +593,49 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
     summary["history"] = history
     summary["best_policy_params"] = best_params
     return summary
+
+
+def pbt_summary(run: RunConfig, population, initial_members, returns, out_dir, main_process):
+    """What a PBT run found: per seed, the best member (by its training episodes since the
+    last exploit, not by the evaluation reported), its greedy evaluation, final
+    hyper-parameters and schedule; with `out_dir`, pbt_schedule.json (seed 0's best member's
+    schedule, which `--pbt-schedule` replays), pbt_best_config.json (a config that replays it)
+    and pbt.png."""
+    import numpy as np
+
+    from jaxrl import pbt, plots
+
+    initial = [initial_members[r // run.num_seeds] for r in range(len(population.hp))]
+    best = population.best_runs()
+    per_run = returns.mean(axis=1)
+    out = {
+        "members_per_seed": run.pbt, "interval_chunks": run.pbt_interval,
+        "searched": [dataclasses.asdict(sp) for sp in population.space],
+        "exploits": len({row["chunk"] for row in population.rows}),
+        "best_run_per_seed": best,
+        "best_member_eval_return_per_seed": [round(float(per_run[r]), 3) for r in best],
+        "best_member_hp_per_seed": [{sp.name: population.hp[r][sp.name]
+                                     for sp in population.space} for r in best],
+        "best_member_schedule_per_seed": [population.schedule(r, initial) for r in best],
+        "population_eval_return_median": round(float(np.median(per_run)), 3),
+        "note": "a PBT population's members are not independent seeds: the best member is "
+                "picked from the population; its schedule replays on fresh seeds with "
+                "--pbt-schedule",
+    }
+    if out_dir and main_process:
+        schedule = out["best_member_schedule_per_seed"][0]
+        with open(os.path.join(out_dir, pbt.SCHEDULE_FILE), "w") as f:
+            json.dump({"run": best[0], "schedule": schedule}, f, indent=2)
+        replay = dataclasses.replace(run, pbt=0, out=None, pbt_schedule=os.path.join(
+            out_dir, pbt.SCHEDULE_FILE))
+        with open(os.path.join(out_dir, "config.json")) as f:
+            algo_config = json.load(f)["algo_config"]
+        with open(os.path.join(out_dir, "pbt_best_config.json"), "w") as f:
+            json.dump({**dataclasses.asdict(replay), "algo_config": algo_config}, f, indent=2)
+        population.write_csv()
+        plots.pbt_lineage(population.rows, population.space, initial, best,
+                          os.path.join(out_dir, "pbt.png"), title=f"PBT: {run.algo} on {run.env}")
+    return out
 
 
 def selection_key(run: RunConfig, chunk: int):

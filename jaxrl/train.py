@@ -38,7 +38,10 @@ def report(summary: dict, out_dir: str | None) -> None:
 
     per_seed = np.array(summary["eval_return_per_seed"])
     runs = (f"{summary['num_runs']} runs ({summary['num_seeds']} seeds per sweep member)"
-            if summary.get("sweep") else f"{summary['num_seeds']} seed(s)")
+            if summary.get("sweep") else
+            f"{summary['num_runs']} runs (PBT: {summary['pbt']['members_per_seed']} members "
+            f"per seed, {summary['num_seeds']} seed(s))" if summary.get("pbt")
+            else f"{summary['num_seeds']} seed(s)")
     print(f"trained {runs} x {summary['env_steps_per_seed']:,} steps in "
           f"{summary['train_seconds']:.1f} s (compile {summary['compile_seconds']:.1f} s, "
           f"{summary['compiles']} compile of the training chunk), "
@@ -78,8 +81,19 @@ def report(summary: dict, out_dir: str | None) -> None:
         print("  " + "  ".join(f"{k}={v:g}" for k, v in m.items() if not k.startswith("eval_"))
               + f": mean return {m['eval_return_mean']:.1f} "
               f"(min {m['eval_return_min']:.1f}, max {m['eval_return_max']:.1f})")
+    pbt = summary.get("pbt")
+    if pbt:
+        for s, (run, ret, hp) in enumerate(zip(pbt["best_run_per_seed"],
+                                               pbt["best_member_eval_return_per_seed"],
+                                               pbt["best_member_hp_per_seed"])):
+            print(f"PBT seed {s}: best member run {run} (by its training episodes, "
+                  f"{pbt['exploits']} exploits): {greedy} mean return {ret:.1f}; final "
+                  + " ".join(f"{k}={v:.4g}" for k, v in hp.items()))
     if out_dir:
         extra = " sweep.csv sweep.png" if summary.get("sweep") else ""
+        if pbt:
+            extra += (" pbt.csv pbt.png pbt_schedule.json pbt_best_config.json (replay: "
+                      f"--config {out_dir}/pbt_best_config.json --seed N)")
         print(f"wrote {out_dir}/: config.json metrics.csv learning_curve.png summary.json{extra}")
 
 

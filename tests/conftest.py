@@ -39,7 +39,7 @@ def pytest_unconfigure(config):
 # subprocesses; the full suite (the README's test command, what CI runs) includes them.
 SLOW_FILES = {"test_learning.py", "test_lander_learning.py", "test_resume.py", "test_a3c.py",
               "test_bad_input.py", "test_sharding.py", "test_benchmarks.py", "test_lander.py",
-              "test_mars.py", "test_brax.py", "test_atari.py"}
+              "test_mars.py", "test_brax.py", "test_atari.py", "test_pbt.py"}
 
 
 # and single tests of 15 s or more on a 2-core CPU (compiles of lander programs or whole CLI runs)
@@ -71,6 +71,7 @@ SLOW_TESTS = {
     "test_reward_normalisation_lives_in_the_state_and_vmaps_over_seeds",
     "test_yaml_config_and_tensorboard_event_files",
     "test_ppo_learns_cartpole_through_the_host_path",
+    "test_a_resumed_sac_run_with_n_step_targets_and_obs_normalisation_is_bit_for_bit",
 }
 
 
