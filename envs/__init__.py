@@ -98,10 +98,13 @@ def _check_kind(env_id: str, name: str, default, value) -> None:
     elif isinstance(default, int):  # a length or a count: 1.5 steps is no episode length
         ok = isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
         kind = "an integer"
-    elif isinstance(default, float):  # the env computes in float32: 1e40 is inf there
-        ok = isinstance(value, (int, float, np.number)) and not isinstance(value, (bool, np.bool_)) \
-            and bool(np.isfinite(value)) and abs(value) <= float(np.finfo(np.float32).max)
-        kind = "a finite number"
+    elif isinstance(default, float):
+        ok = isinstance(value, (int, float, np.number)) and not isinstance(value, (bool, np.bool_))
+        kind = "a number"
+        # the env computes in float32: 1e40 is inf there
+        if ok and not (np.isfinite(value) and abs(value) <= float(np.finfo(np.float32).max)):
+            raise ValueError(f"param {name!r} of {env_id} must be finite in float32, "
+                             f"got {value!r}")
     elif isinstance(default, tuple):  # a shape's points or a range: the same structure
         ok = isinstance(value, (tuple, list)) and np.shape(value) == np.shape(default)
         kind = f"a sequence of shape {np.shape(default)}"

@@ -184,12 +184,18 @@ class Env:
 
     def check_ranges(self, params: EnvParams, positive=(), non_negative=()) -> None:
         """The common ranges, for `check_params`: the named params > 0 (lengths, masses, rates),
-        >= 0 (frictions). Arrays (a batch of params) are checked element-wise."""
+        >= 0 (frictions). Arrays (a batch of params) are checked element-wise; traced values
+        (params vmapped inside a program) are not checked there (`envs.make` checks them)."""
         for names, ok, word in ((positive, lambda v: v > 0, "> 0"),
                                 (non_negative, lambda v: v >= 0, ">= 0")):
             for name in names:
                 value = getattr(params, name)
-                if not bool(jnp.all(ok(jnp.asarray(value)))):
+                try:
+                    concrete = np.asarray(value)
+                except (jax.errors.TracerArrayConversionError,
+                        jax.errors.ConcretizationTypeError):
+                    continue
+                if not bool(np.all(ok(concrete))):
                     raise ValueError(f"param {name!r} of {self.id} must be {word}, got {value}")
 
     def observation_space(self, params: EnvParams) -> Space:

@@ -237,7 +237,12 @@ def test_a_second_run_loads_its_programs_from_the_compile_cache(tmp_path):
     assert run("nocache", "--no-compile-cache") == []
     first = run("first")
     assert any(name.startswith("jit_chunk") for name in first), first
-    assert run("second") == first
+    second = run("second")
+    # Nothing compiled again: the training chunk's program is the cached one. (A small program
+    # near the cache's 1 s threshold may be cached by the second run only, on a loaded CPU.)
+    assert set(first) <= set(second)
+    chunks = lambda names: [n for n in names if n.startswith("jit_chunk")]  # noqa: E731
+    assert chunks(second) == chunks(first)
     ckpt = [checkpoint.list_checkpoints(str(tmp_path / r / "checkpoints"))[-1]
             for r in ("nocache", "first", "second")]
     data = [open(c, "rb").read() for c in ckpt]
