@@ -6,7 +6,7 @@ Parts (`--parts`, comma-separated):
   auto-reset to a fresh state, final_obs) against Brax's env with its training wrappers
   (EpisodeWrapper + AutoResetWrapper, which replays a cached initial state), and bare
   (`vmap(env.step)`, no episodes, no resets); same backend; best of 3 after two warm-ups.
-- `ppo`, `a2c`, `ddpg`, `td3`: ours through `jaxrl.train` with the `brax-ant` preset for
+- `ppo`, `a2c`, `ddpg`, `td3`, `sac`: ours through `jaxrl.train` with the `brax-ant` preset for
   `--steps` env steps; the run folder (metrics.csv: training return against time) is written
   under `--out`.
 - `brax`: Brax PPO (`peers/brax_ppo.py`) for `--brax-steps`, its evaluation curve.
@@ -155,7 +155,7 @@ def main(argv=None):
               f" brax bare {r['brax_bare']['steps_per_s']:.3g} "
               f"(ratio {r.get('ratio_vs_bare', 0):.2f})", flush=True)
         write_json(args.json, results)
-    for algo in ("ppo", "a2c", "ddpg", "td3"):
+    for algo in ("ppo", "a2c", "ddpg", "td3", "sac"):
         if algo in parts:
             r = train_ours(algo, args.steps, args.out, args.seeds, args.extra.split(),
                            quiet=args.quiet, results=args.results, note=args.note)

@@ -44,7 +44,8 @@ import numpy as np  # noqa: E402
 RUNS = [("dqn", "LunarLander-v3"), ("reinforce", "LunarLander-v3"), ("a2c", "LunarLander-v3"),
         ("a3c", "LunarLander-v3"), ("ddpg", "LunarLanderContinuous-v3"),
         ("dqn", "MarsLander-v0"), ("reinforce", "MarsLander-v0"), ("a3c", "MarsLander-v0"),
-        ("a2c", "MarsLander-v0"), ("ddpg", "MarsLanderContinuous-v0")]
+        ("a2c", "MarsLander-v0"), ("ddpg", "MarsLanderContinuous-v0"),
+        ("sac", "LunarLanderContinuous-v3")]
 # The solve line per lander: (the summed per-chunk metric averaged per episode, the line, what
 # that average is called in the JSON).
 SOLVE_LINE = {"LunarLander": ("return_sum", 200.0, "return"),
@@ -197,7 +198,7 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seeds", type=int, default=8)
     p.add_argument("--runs", default=None,
-                   help="comma-separated algo:env pairs (default: all ten)")
+                   help="comma-separated algo:env pairs (default: all eleven)")
     p.add_argument("--total-steps", type=int, default=None, help="override every budget")
     p.add_argument("--extra", default="", help="extra training flags, space-separated")
     p.add_argument("--out", default=None)

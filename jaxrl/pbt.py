@@ -325,10 +325,11 @@ class PBT:
             self.load_state_dict(json.load(f))
 
     def write_csv(self) -> None:
-        if not self.out_dir or not self.rows:
+        if not self.out_dir:
             return
-        path = os.path.join(self.out_dir, FILE)
-        names = list(self.rows[0])
+        path = os.path.join(self.out_dir, FILE)  # the header alone before the first exploit
+        names = ["chunk", "run", "member", "seed", "score", "parent",
+                 *(sp.name for sp in self.space)]
         with open(path + ".tmp", "w", newline="") as f:
             w = csv.DictWriter(f, fieldnames=names)
             w.writeheader()

@@ -62,3 +62,15 @@ brax-ant:
     critic_lr: 0.0003
     normalize_obs: true
     hidden: [256, 256]
+  sac:  # a starting point, not yet measured (docs/benchmarks.md has the command)
+    total_steps: 5000000
+    num_envs: 128
+    batch_size: 512
+    buffer_size: 1000000
+    learning_starts: 8192
+    gradient_steps: 32
+    gamma: 0.97
+    actor_lr: 0.0003
+    critic_lr: 0.0003
+    normalize_obs: true
+    hidden: [256, 256]

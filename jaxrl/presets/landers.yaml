@@ -52,6 +52,18 @@ LunarLanderContinuous-v3:
     learning_starts: 10000
     hidden: [400, 300]
     exploration_noise: 0.1
+  sac:  # a starting point, not yet measured (docs/benchmarks.md has the command): rl-zoo's
+    total_steps: 500000
+    num_envs: 16
+    gradient_steps: 16
+    batch_size: 256
+    buffer_size: 300000
+    learning_starts: 10000
+    hidden: [400, 300]
+    actor_lr: 0.00073
+    critic_lr: 0.00073
+    alpha_lr: 0.00073
+    tau: 0.01
 MarsLander-v0:
   dqn:
     total_steps: 1000000
