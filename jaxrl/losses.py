@@ -131,3 +131,36 @@ def td_error(q_tm1, a_tm1, target):
 def polyak(target, online, tau):
     """target <- (1 - tau) * target + tau * online, leaf by leaf."""
     return jax.tree.map(lambda t, o: (1.0 - tau) * t + tau * o, target, online)
+
+
+def clipped_double_q_target(reward, discount, next_q, bonus=0.0):
+    """reward + discount * (min_i Q'_i + bonus); next_q: [n_critics, B] (n = 1: DDPG; 2: TD3's
+    clipped double Q). SAC's soft target has bonus = -alpha log pi(a'|s')."""
+    return reward + discount * (jnp.min(next_q, axis=0) + bonus)
+
+
+def categorical_projection(probs, support, reward, discount, bonus=0.0):
+    """The C51 target (Bellemare et al. 2017): the distribution `probs` [B, K] over the evenly
+    spaced atoms `support` [K], moved to reward + discount * (z + bonus) and projected back onto
+    the atoms (clipped to [z_0, z_K-1]; each moved atom's mass split between its two neighbours
+    in proportion to their nearness). reward, discount: [B]; bonus: scalar or [B]."""
+    k = support.shape[0]
+    v_min, v_max = support[0], support[-1]
+    dz = (v_max - v_min) / (k - 1)
+    bonus = jnp.broadcast_to(jnp.asarray(bonus, probs.dtype), reward.shape)
+    tz = reward[:, None] + discount[:, None] * (support[None, :] + bonus[:, None])
+    b = (jnp.clip(tz, v_min, v_max) - v_min) / dz  # [B, K] fractional atom index
+    lower = jnp.clip(jnp.floor(b), 0, k - 1)
+    upper = jnp.clip(lower + 1, 0, k - 1)
+    w_upper = b - lower  # 0 where b sits on an atom: all its mass to `lower`
+    rows = jnp.arange(probs.shape[0])[:, None]
+    out = jnp.zeros_like(probs)
+    out = out.at[rows, lower.astype(jnp.int32)].add(probs * (1.0 - w_upper))
+    return out.at[rows, upper.astype(jnp.int32)].add(probs * w_upper)
+
+
+def categorical_td_loss(logits, target_probs):
+    """E[-sum_k target_k log softmax(logits)_k]: the cross-entropy of a categorical critic's
+    prediction [.., B, K] against its projected target [B, K] (no gradient into the target)."""
+    log_p = jax.nn.log_softmax(logits, axis=-1)
+    return -jnp.mean(jnp.sum(jax.lax.stop_gradient(target_probs) * log_p, axis=-1))

@@ -145,18 +145,24 @@ class SquashedGaussianActor(nn.Module):
 
 
 class QCritic(nn.Module):
-    """(obs, action) -> scalar Q-value (DDPG / TD3)."""
+    """(obs, action) -> scalar Q-value (DDPG / TD3 / SAC), or with `num_atoms` > 1 the logits
+    of a categorical distribution of the return over fixed atoms (C51; Bellemare et al. 2017,
+    as FastTD3's critic). `layer_norm`: LayerNorm before each hidden activation, as `QNet`."""
 
     hidden: Sequence[int] = (256, 256)
     activation: str = "relu"
+    layer_norm: bool = False
+    num_atoms: int = 1
 
     @nn.compact
     def __call__(self, obs, action):
         act = ACTIVATIONS[self.activation]
         x = jnp.concatenate([obs, action], axis=-1)
         for width in self.hidden:
-            x = act(nn.Dense(width)(x))
-        return nn.Dense(1)(x)[..., 0]
+            x = nn.Dense(width)(x)
+            x = act(nn.LayerNorm()(x) if self.layer_norm else x)
+        out = nn.Dense(self.num_atoms)(x)
+        return out[..., 0] if self.num_atoms == 1 else out
 
 
 class NatureCNN(nn.Module):

@@ -13,7 +13,7 @@ import pytest
 
 import envs
 from jaxrl import checkpoint
-from jaxrl.agents import sac
+from jaxrl.agents import off_policy, sac
 from jaxrl.networks import SquashedGaussianActor
 
 
@@ -22,7 +22,9 @@ def test_the_soft_target_takes_the_min_of_the_twin_critics_and_the_next_log_prob
     reward, discount = jnp.array([0.5, 1.0]), jnp.array([0.9, 0.0])
     next_log_prob, alpha = jnp.array([-1.0, 2.0]), 0.5
     # 0.5 + 0.9 (1 - 0.5 (-1)) = 1.85; 1 + 0 (...) = 1 (a terminal transition)
-    np.testing.assert_allclose(sac.soft_target(reward, discount, next_q, next_log_prob, alpha),
+    critics = off_policy.Critics(None, twin=True)  # SAC's learn step: the bonus -alpha log pi
+    np.testing.assert_allclose(critics.target(next_q, reward, discount,
+                                              bonus=-alpha * next_log_prob),
                                [1.85, 1.0], rtol=1e-6)
 
 

@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import envs
-from jaxrl.agents import ddpg, td3
+from jaxrl.agents import off_policy, td3
 from jaxrl.networks import QCritic
 
 
@@ -21,25 +21,24 @@ class _Linear:
 
 
 def test_twin_critic_loss_and_min_target_by_hand():
-    critics = ddpg.Critics(_Linear(), twin=True)
+    critics = off_policy.Critics(_Linear(), twin=True)
     params = {"w": jnp.array([1.0, 2.0])}  # two critics: Q1 = s + a, Q2 = 2 (s + a)
     obs, act = jnp.array([[1.0], [2.0]]), jnp.array([[0.0], [1.0]])
     q = critics.all(params, obs, act)
     np.testing.assert_allclose(q, [[1.0, 3.0], [2.0, 6.0]])
     np.testing.assert_allclose(jnp.min(q, axis=0), [1.0, 3.0])  # the target takes the minimum
     target = jnp.array([0.0, 1.0])
-    loss, m = ddpg.critic_loss(critics, params, {"obs": obs, "action": act}, target)
+    loss, m = critics.loss(params, {"obs": obs, "action": act}, target)
     # Q1: 0.5 * mean((1-0)^2, (3-1)^2) = 1.25; Q2: 0.5 * mean((2-0)^2, (6-1)^2) = 7.25; sum 8.5
     np.testing.assert_allclose(loss, 8.5, rtol=1e-6)
     np.testing.assert_allclose(m["q_mean"], 2.0)  # reported for the first critic
-    single = ddpg.Critics(_Linear(), twin=False)
-    loss1, _ = ddpg.critic_loss(single, {"w": jnp.float32(1.0)}, {"obs": obs, "action": act},
-                                target)
+    single = off_policy.Critics(_Linear(), twin=False)
+    loss1, _ = single.loss({"w": jnp.float32(1.0)}, {"obs": obs, "action": act}, target)
     np.testing.assert_allclose(loss1, 1.25, rtol=1e-6)  # DDPG: the one critic's loss
 
 
 def test_twin_critics_are_initialised_apart():
-    critics = ddpg.Critics(QCritic((8,), "relu"), twin=True)
+    critics = off_policy.Critics(QCritic((8,), "relu"), twin=True)
     params = critics.init(jax.random.key(0), jnp.zeros(3), jnp.zeros(1))
     leaves = jax.tree.leaves(params)
     assert all(x.shape[0] == 2 for x in leaves)

@@ -31,37 +31,22 @@ from jaxrl.agents.common import (
     replay_plan,
 )
 from jaxrl.algorithm import Algorithm, field, hyperparams, make_algorithm
-from jaxrl.networks import DeterministicActor, QCritic
+from jaxrl.networks import DeterministicActor
 from jaxrl.rollout import EnvCarry, episode_metrics, vec_env_for
 
 NOISES = ("gaussian", "ou")
 
 
 @dataclasses.dataclass(frozen=True)
-class DDPGConfig:
-    num_envs: int = field(4, "parallel environments (each update steps every one once)")
-    buffer_size: int = field(100_000, "replay capacity (transitions)")
-    batch_size: int = field(256, "minibatch size")
-    learning_starts: int = field(2_000, "random-action transitions before learning starts")
-    gradient_steps: int = field(1, "critic + actor steps per update")
-    hidden: tuple[int, ...] = field((256, 256), "hidden layer widths of actor and critic")
-    activation: str = field("relu", "activation: tanh, relu, elu, gelu or silu")
+class DDPGConfig(off_policy.OffPolicyConfig):
     noise: str = field("gaussian", "exploration noise: gaussian or ou")
-    actor_lr: float = field(1e-3, "actor learning rate", low=0.0, low_open=True)
-    critic_lr: float = field(1e-3, "critic learning rate", low=0.0, low_open=True)
-    gamma: float = field(0.99, "discount factor", low=0.0, low_open=True, high=1.0)
-    n_step: int = field(1, "n-step TD targets: sum up to n rewards of one env, then bootstrap "
-                           "(the buffer rounds up to a multiple of num_envs)")
-    tau: float = field(0.005, "Polyak coefficient of the target networks", low=0.0, high=1.0)
-    exploration_noise: float = field(0.1, "noise std as a fraction of the half action range",
-                                     low=0.0)
+    exploration_noise: float = field(0.1, "noise std as a fraction of the half action range "
+                                     "(per_env_noise: the largest)", low=0.0)
+    per_env_noise: bool = field(False, "each env its own noise std, drawn uniformly from "
+                                "[exploration_noise_min, exploration_noise] at the start and "
+                                "at each of its episode ends (FastTD3)")
+    exploration_noise_min: float = field(0.001, "the smallest per-env noise std", low=0.0)
     ou_theta: float = field(0.15, "OU mean reversion (noise=ou)")
-    max_grad_norm: float = field(10.0, "global gradient-norm clip", low=0.0, low_open=True)
-    normalize_obs: bool = field(False, "standardise observations by running statistics (kept "
-                                "in the state; the replay keeps raw observations)")
-    unroll_gradient_steps: bool = field(False, "the gradient steps of an update as straight-line "
-                                               "code, no inner loop: the same arithmetic up to "
-                                               "float rounding, a longer compile")
     # TD3's three changes (Fujimoto et al. 2018; jaxrl/agents/td3.py turns them on):
     twin_critics: bool = field(False, "two critics; targets take their minimum (TD3)")
     policy_delay: int = field(1, "critic steps per actor and target update (TD3: 2)")
@@ -85,37 +70,10 @@ class DDPGState:
     hp: dict
     updates: jax.Array
     obs_norm: dict | None = None  # running observation statistics (normalize_obs)
+    noise_scale: jax.Array | None = None  # [num_envs, 1] each env's noise std (per_env_noise)
 
 
-class Critics:
-    """One Q critic, or TD3's twin critics as one stacked parameter pytree [2, ...]."""
-
-    def __init__(self, critic: QCritic, twin: bool):
-        self.critic, self.n = critic, 2 if twin else 1
-
-    def init(self, key, obs, action):
-        if self.n == 1:
-            return self.critic.init(key, obs, action)
-        return jax.vmap(self.critic.init, in_axes=(0, None, None))(
-            jax.random.split(key, self.n), obs, action)
-
-    def all(self, params, obs, action):  # [n, B]
-        if self.n == 1:
-            return self.critic.apply(params, obs, action)[None]
-        return jax.vmap(self.critic.apply, in_axes=(0, None, None))(params, obs, action)
-
-    def first(self, params, obs, action):  # [B]: the critic the actor climbs
-        return self.all(params, obs, action)[0]
-
-
-def critic_loss(critics: Critics, critic_params, batch, target_q):
-    """The sum over critics of 0.5 E[(Q(s, a) - target)^2]."""
-    q = critics.all(critic_params, batch["obs"], batch["action"])
-    loss = critics.n * losses.value_loss(q, jnp.broadcast_to(target_q, q.shape))
-    return loss, {"critic_loss": loss, "q_mean": jnp.mean(q[0])}
-
-
-def actor_loss(actor, critics: Critics, actor_params, critic_params, obs):
+def actor_loss(actor, critics: off_policy.Critics, actor_params, critic_params, obs):
     loss = -jnp.mean(critics.first(critic_params, obs, actor.apply(actor_params, obs)))
     return loss, {"actor_loss": loss}
 
@@ -127,14 +85,15 @@ def make(env, env_params, config: DDPGConfig = DDPGConfig(), total_steps: int | 
         raise ValueError("ddpg needs a continuous action space")
     if config.noise not in NOISES:
         raise ValueError(f"unknown noise {config.noise!r}; choose gaussian or ou")
-    if config.batch_size > config.buffer_size or config.num_envs > config.buffer_size:
-        raise ValueError("buffer_size must be at least batch_size and num_envs")
+    off_policy.check_config(config)
+    if config.per_env_noise and config.exploration_noise_min > config.exploration_noise:
+        raise ValueError("exploration_noise_min must not exceed exploration_noise")
     space = vec_env.action_space
     low, high = space.low, space.high
     half_range = (high - low) / 2.0
     actor = DeterministicActor(vec_env.action_dim, tuple(low.tolist()), tuple(high.tolist()),
                                tuple(config.hidden), config.activation)
-    critics = Critics(QCritic(tuple(config.hidden), config.activation), config.twin_critics)
+    critics = off_policy.critics_for(config, config.twin_critics)
     if config.policy_delay < 1:
         raise ValueError(f"policy_delay must be at least 1, got {config.policy_delay}")
     plan = replay_plan(config)
@@ -158,9 +117,16 @@ def make(env, env_params, config: DDPGConfig = DDPGConfig(), total_steps: int | 
         noise = config.exploration_noise * half_range * jax.random.normal(key, a.shape)
         return jnp.clip(a + noise, low, high)
 
+    def noise_scales(key, hp):  # [num_envs, 1]: per_env_noise's draw, else None
+        if not config.per_env_noise:
+            return None
+        return jax.random.uniform(key, (config.num_envs, 1), minval=hp["exploration_noise_min"],
+                                  maxval=hp["exploration_noise"])
+
     def init(key, hp=None):
         hp = hyperparams(config) if hp is None else hp
         k_a, k_c, k_env, key = jax.random.split(key, 4)
+        k_noise = jax.random.fold_in(k_env, 1)
         obs, env_state = vec_env.reset(k_env)
         a_params = actor.init(k_a, obs[0])
         c_params = critics.init(k_c, obs[0], jnp.zeros(vec_env.action_dim))
@@ -171,6 +137,7 @@ def make(env, env_params, config: DDPGConfig = DDPGConfig(), total_steps: int | 
             replay.init(example, plan.capacity), EnvCarry(env_state, obs),
             jnp.zeros((config.num_envs, vec_env.action_dim)), key, hp, jnp.int32(0),
             obs_norm_init(vec_env.obs_shape) if config.normalize_obs else None,
+            noise_scales(k_noise, hp),
         )
 
     def target_action(params, next_obs, key, hp):
@@ -191,11 +158,9 @@ def make(env, env_params, config: DDPGConfig = DDPGConfig(), total_steps: int | 
         batch = {**batch, "obs": norm(state.obs_norm, batch["obs"]),
                  "next_obs": norm(state.obs_norm, batch["next_obs"])}
         next_action = target_action(state.actor_target, batch["next_obs"], k_target, hp)
-        next_q = jnp.min(critics.all(state.critic_target, batch["next_obs"], next_action), axis=0)
-        target_q = batch["reward"] + batch["discount"] * next_q
-        c_grads, c_metrics = jax.grad(critic_loss, argnums=1, has_aux=True)(
-            critics, state.critic, batch, target_q
-        )
+        target = critics.target(critics.apply(state.critic_target, batch["next_obs"], next_action),
+                                batch["reward"], batch["discount"])
+        c_grads, c_metrics = jax.grad(critics.loss, has_aux=True)(state.critic, batch, target)
         critic_params, critic_opt = apply_gradients(
             tx(hp), c_grads, state.critic_opt, state.critic, hp["critic_lr"]
         )
@@ -221,10 +186,11 @@ def make(env, env_params, config: DDPGConfig = DDPGConfig(), total_steps: int | 
         hp = state.hp
         key, k_noise, k_roll, k_learn = jax.random.split(state.key, 4)
         eps = jax.random.normal(k_noise, state.noise.shape)
+        scale = state.noise_scale if config.per_env_noise else hp["exploration_noise"]
         if config.noise == "ou":  # dx = -theta x + sigma dW (dt = 1)
-            noise = state.noise - hp["ou_theta"] * state.noise + hp["exploration_noise"] * eps
+            noise = state.noise - hp["ou_theta"] * state.noise + scale * eps
         else:
-            noise = hp["exploration_noise"] * eps
+            noise = scale * eps
         warm = state.buffer.size < plan.learning_starts
 
         def policy(k, obs):
@@ -235,9 +201,12 @@ def make(env, env_params, config: DDPGConfig = DDPGConfig(), total_steps: int | 
 
         state, traj = off_policy.collect(state, vec_env, policy, k_roll, plan.store_done,
                                          config.normalize_obs)
-        # OU noise restarts with each episode.
+        # OU noise restarts with each episode; a per-env noise std is drawn anew.
         done = (traj.terminated[0] | traj.truncated[0])[:, None]
         state = state.replace(key=key, noise=jnp.where(done, 0.0, noise))
+        if config.per_env_noise:
+            fresh = noise_scales(jax.random.fold_in(k_noise, 1), hp)
+            state = state.replace(noise_scale=jnp.where(done, fresh, scale))
         state, metrics = off_policy.learn_steps(state, learn, k_learn, config.gradient_steps,
                                                 plan.learning_starts,
                                                 config.unroll_gradient_steps)

@@ -35,40 +35,21 @@ from jaxrl.agents.common import (
     replay_batch,
     replay_plan,
 )
-from jaxrl.agents.ddpg import Critics, critic_loss
 from jaxrl.algorithm import Algorithm, field, hyperparams, make_algorithm
-from jaxrl.networks import QCritic, SquashedGaussianActor
+from jaxrl.networks import SquashedGaussianActor
 from jaxrl.rollout import EnvCarry, episode_metrics, vec_env_for
 
 
 @dataclasses.dataclass(frozen=True)
-class SACConfig:
-    num_envs: int = field(4, "parallel environments (each update steps every one once)")
-    buffer_size: int = field(100_000, "replay capacity (transitions)")
-    batch_size: int = field(256, "minibatch size")
-    learning_starts: int = field(2_000, "random-action transitions before learning starts")
-    gradient_steps: int = field(1, "critic + actor + temperature steps per update")
-    hidden: tuple[int, ...] = field((256, 256), "hidden layer widths of actor and critics")
-    activation: str = field("relu", "activation: tanh, relu, elu, gelu or silu")
+class SACConfig(off_policy.OffPolicyConfig):
     actor_lr: float = field(3e-4, "actor learning rate", low=0.0, low_open=True)
     critic_lr: float = field(3e-4, "critic learning rate", low=0.0, low_open=True)
     alpha_lr: float = field(3e-4, "temperature learning rate", low=0.0)
-    gamma: float = field(0.99, "discount factor", low=0.0, low_open=True, high=1.0)
-    n_step: int = field(1, "n-step TD targets: sum up to n rewards of one env, then bootstrap "
-                           "(the buffer rounds up to a multiple of num_envs)")
-    tau: float = field(0.005, "Polyak coefficient of the target critics", low=0.0, high=1.0)
     init_alpha: float = field(1.0, "initial entropy temperature", low=0.0, low_open=True)
     autotune: bool = field(True, "tune the temperature toward the target entropy (off: "
                                  "alpha stays init_alpha)")
     target_entropy_scale: float = field(-1.0, "target entropy per action dimension")
-    max_grad_norm: float = field(10.0, "gradient-norm clip of each network", low=0.0,
-                                 low_open=True)
     opt_eps: float = field(1e-8, "epsilon of Adam", low=0.0)
-    normalize_obs: bool = field(False, "standardise observations by running statistics (kept "
-                                "in the state; the replay keeps raw observations)")
-    unroll_gradient_steps: bool = field(False, "the gradient steps of an update as straight-line "
-                                               "code, no inner loop: the same arithmetic up to "
-                                               "float rounding, a longer compile")
 
 
 @struct.dataclass
@@ -86,11 +67,6 @@ class SACState:
     hp: dict
     updates: jax.Array
     obs_norm: dict | None = None
-
-
-def soft_target(reward, discount, next_q, next_log_prob, alpha):
-    """r + discount (min_i Q'_i(s', a') - alpha log pi(a'|s')); next_q: [n_critics, B]."""
-    return reward + discount * (jnp.min(next_q, axis=0) - alpha * next_log_prob)
 
 
 def temperature_loss(log_alpha, log_prob, target_entropy):
@@ -116,12 +92,11 @@ def make(env, env_params, config: SACConfig = SACConfig(), total_steps: int | No
     vec_env = vec_env_for(env, env_params, config.num_envs)
     if vec_env.discrete:
         raise ValueError("sac needs a continuous action space")
-    if config.batch_size > config.buffer_size or config.num_envs > config.buffer_size:
-        raise ValueError("buffer_size must be at least batch_size and num_envs")
+    off_policy.check_config(config)
     space = vec_env.action_space
     low, high = space.low, space.high
     actor = SquashedGaussianActor(vec_env.action_dim, tuple(config.hidden), config.activation)
-    critics = Critics(QCritic(tuple(config.hidden), config.activation), twin=True)
+    critics = off_policy.critics_for(config, twin=True)
     plan = replay_plan(config)
     tx = optimizer_fn(config, "adam")  # one per network: each clipped by its own norm
     alpha_tx = lambda hp: optax.scale_by_adam(eps=hp["opt_eps"])  # noqa: E731
@@ -174,10 +149,10 @@ def make(env, env_params, config: SACConfig = SACConfig(), total_steps: int | No
                  "next_obs": norm(state.obs_norm, batch["next_obs"])}
         alpha = jnp.exp(state.log_alpha)
         next_action, next_log_prob = sample(state.actor, batch["next_obs"], k_next)
-        next_q = critics.all(state.critic_target, batch["next_obs"], next_action)
-        target_q = soft_target(batch["reward"], batch["discount"], next_q, next_log_prob, alpha)
-        c_grads, c_metrics = jax.grad(critic_loss, argnums=1, has_aux=True)(
-            critics, state.critic, batch, target_q)
+        next_out = critics.apply(state.critic_target, batch["next_obs"], next_action)
+        target = critics.target(next_out, batch["reward"], batch["discount"],  # the soft target
+                                bonus=-alpha * next_log_prob)
+        c_grads, c_metrics = jax.grad(critics.loss, has_aux=True)(state.critic, batch, target)
         critic_params, critic_opt = apply_gradients(
             tx(hp), c_grads, state.critic_opt, state.critic, hp["critic_lr"])
         a_grads, (a_metrics, log_prob) = jax.grad(actor_loss, has_aux=True)(
