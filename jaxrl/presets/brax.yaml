@@ -38,39 +38,73 @@ brax-ant:
     max_grad_norm: 1.0
     hidden: [256, 256]
     activation: silu
+  # The off-policy scale recipe (FastTD3's structure, Seo et al. 2025): 1,024 envs into one
+  # 2.1M-transition buffer on the device (~0.6 GB), minibatches of 8,192, 2 gradient steps per
+  # step of all envs, wide LayerNorm critics over 101 atoms (C51), 3-step targets, per-env
+  # noise std in [0.001, 0.4]. Starting points, not yet measured (docs/benchmarks.md).
   ddpg:
-    total_steps: 5000000
-    num_envs: 128
-    batch_size: 512
-    buffer_size: 1000000
-    learning_starts: 8192
-    gradient_steps: 32
+    total_steps: 50000000
+    num_envs: 1024
+    buffer_size: 2097152
+    batch_size: 8192
+    learning_starts: 16384
+    gradient_steps: 2
     gamma: 0.97
+    n_step: 3
+    tau: 0.1
     actor_lr: 0.0003
     critic_lr: 0.0003
+    hidden: [512, 256, 128]
+    critic_hidden: [1024, 512, 256]
+    layer_norm: true
+    num_atoms: 101
+    v_min: -50.0
+    v_max: 300.0
+    per_env_noise: true
+    exploration_noise: 0.4
+    exploration_noise_min: 0.001
     normalize_obs: true
-    hidden: [256, 256]
   td3:
-    total_steps: 5000000
-    num_envs: 128
-    batch_size: 512
-    buffer_size: 1000000
-    learning_starts: 8192
-    gradient_steps: 32
+    total_steps: 50000000
+    num_envs: 1024
+    buffer_size: 2097152
+    batch_size: 8192
+    learning_starts: 16384
+    gradient_steps: 2
     gamma: 0.97
+    n_step: 3
+    tau: 0.1
     actor_lr: 0.0003
     critic_lr: 0.0003
+    hidden: [512, 256, 128]
+    critic_hidden: [1024, 512, 256]
+    layer_norm: true
+    num_atoms: 101
+    v_min: -50.0
+    v_max: 300.0
+    per_env_noise: true
+    exploration_noise: 0.4
+    exploration_noise_min: 0.001
+    target_noise: 0.001
     normalize_obs: true
-    hidden: [256, 256]
-  sac:  # a starting point, not yet measured (docs/benchmarks.md has the command)
-    total_steps: 5000000
-    num_envs: 128
-    batch_size: 512
-    buffer_size: 1000000
-    learning_starts: 8192
-    gradient_steps: 32
+  sac:
+    total_steps: 50000000
+    num_envs: 1024
+    buffer_size: 2097152
+    batch_size: 8192
+    learning_starts: 16384
+    gradient_steps: 2
     gamma: 0.97
+    n_step: 3
+    tau: 0.1
     actor_lr: 0.0003
     critic_lr: 0.0003
+    alpha_lr: 0.0003
+    init_alpha: 0.01
+    hidden: [512, 256, 128]
+    critic_hidden: [1024, 512, 256]
+    layer_norm: true
+    num_atoms: 101
+    v_min: -50.0
+    v_max: 300.0
     normalize_obs: true
-    hidden: [256, 256]
