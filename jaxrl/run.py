@@ -51,6 +51,11 @@ def prepare_out_dir(run: RunConfig) -> str:
     if os.path.exists(out) and not os.path.isdir(out):
         raise ConfigError(f"--out {out} is a file, not a folder; choose another --out")
     if os.path.exists(os.path.join(out, "config.json")):
+        from jaxrl import checkpoint
+
+        if not checkpoint.list_checkpoints(os.path.join(out, "checkpoints")):
+            raise ConfigError(f"{out} holds a run that stopped before its first checkpoint: "
+                              f"--resume {out} starts it again, or choose another --out")
         raise ConfigError(f"{out} already holds a run; choose another --out")
     probe = os.path.abspath(out)
     while not os.path.exists(probe):

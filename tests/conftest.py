@@ -72,6 +72,9 @@ SLOW_TESTS = {
     "test_yaml_config_and_tensorboard_event_files",
     "test_ppo_learns_cartpole_through_the_host_path",
     "test_a_resumed_sac_run_with_n_step_targets_and_obs_normalisation_is_bit_for_bit",
+    "test_the_scale_recipe_runs_end_to_end_at_a_small_size[td3]",
+    "test_the_scale_recipe_runs_end_to_end_at_a_small_size[sac]",
+    "test_the_scale_recipe_runs_end_to_end_at_a_small_size[ddpg]",
 }
 
 

@@ -206,6 +206,24 @@ def test_an_out_folder_that_cannot_be_written_is_refused_before_any_work(where, 
     assert not (out / "config.json").exists()
 
 
+def test_a_folder_whose_run_stopped_before_its_first_checkpoint_says_how_to_start_it_again(
+        tmp_path, capsys):
+    """A run killed while it compiled leaves config.json and no checkpoint: --out refuses it
+    and names --resume, which starts it from chunk 0; one with a checkpoint is refused as a
+    run."""
+    from jaxrl.train import main
+
+    out = tmp_path / "run"
+    (out / "checkpoints").mkdir(parents=True)
+    (out / "config.json").write_text("{}")
+    assert main(["--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "stopped before its first checkpoint" in err and f"--resume {out}" in err, err
+    (out / "checkpoints" / "ckpt_000003.msgpack").write_bytes(b"")
+    assert main(["--out", str(out)]) == 2
+    assert "already holds a run" in capsys.readouterr().err
+
+
 def test_a_run_larger_than_the_memory_is_refused_with_its_figure(tmp_path, capsys, monkeypatch):
     from jaxrl.train import main
 

@@ -121,7 +121,8 @@ def test_wide_layernorm_critics_and_a_narrow_actor():
 
 
 @pytest.mark.parametrize("make,cfg_cls", [(td3.make, td3.TD3Config), (sac.make, sac.SACConfig),
-                                          (ddpg.make, ddpg.DDPGConfig)])
+                                          (ddpg.make, ddpg.DDPGConfig)],
+                         ids=["td3", "sac", "ddpg"])
 def test_the_scale_recipe_runs_end_to_end_at_a_small_size(make, cfg_cls):
     """The Ant presets' structure (categorical wide LayerNorm critics, n-step, per-env noise
     for the deterministic actors, several gradient steps) on Pendulum at a toy size: finite
