@@ -17,6 +17,17 @@ def orthogonal(scale: float = np.sqrt(2)):
     return nn.initializers.orthogonal(scale)
 
 
+def hidden_layers(x, hidden: Sequence[int], activation: str, layer_norm: bool = False):
+    """Dense layers of the widths `hidden` (flax's default init), each followed by the
+    activation, with LayerNorm before it where `layer_norm`: the torso of the Q networks and
+    the off-policy actors. Call it inside a compact module: the layers are that module's."""
+    act = ACTIVATIONS[activation]
+    for width in hidden:
+        x = nn.Dense(width)(x)
+        x = act(nn.LayerNorm()(x) if layer_norm else x)
+    return x
+
+
 class MLP(nn.Module):
     """Dense layers with orthogonal init; the last layer has `out_dim` units and no activation."""
 
@@ -88,11 +99,7 @@ class QNet(nn.Module):
 
     @nn.compact
     def __call__(self, obs):
-        act = ACTIVATIONS[self.activation]
-        x = obs
-        for width in self.hidden:
-            x = nn.Dense(width)(x)
-            x = act(nn.LayerNorm()(x) if self.layer_norm else x)
+        x = hidden_layers(obs, self.hidden, self.activation, self.layer_norm)
         if not self.dueling:
             return nn.Dense(self.num_actions)(x)
         value = nn.Dense(1)(x)
@@ -111,10 +118,7 @@ class DeterministicActor(nn.Module):
 
     @nn.compact
     def __call__(self, obs):
-        act = ACTIVATIONS[self.activation]
-        x = obs
-        for width in self.hidden:
-            x = act(nn.Dense(width)(x))
+        x = hidden_layers(obs, self.hidden, self.activation)
         x = nn.tanh(nn.Dense(self.action_dim)(x))
         low, high = jnp.asarray(self.low), jnp.asarray(self.high)
         return low + (x + 1.0) * 0.5 * (high - low)
@@ -134,10 +138,7 @@ class SquashedGaussianActor(nn.Module):
 
     @nn.compact
     def __call__(self, obs):
-        act = ACTIVATIONS[self.activation]
-        x = obs
-        for width in self.hidden:
-            x = act(nn.Dense(width)(x))
+        x = hidden_layers(obs, self.hidden, self.activation)
         mean = nn.Dense(self.action_dim)(x)
         t = nn.tanh(nn.Dense(self.action_dim)(x))
         log_std = self.log_std_min + 0.5 * (self.log_std_max - self.log_std_min) * (t + 1.0)
@@ -156,11 +157,8 @@ class QCritic(nn.Module):
 
     @nn.compact
     def __call__(self, obs, action):
-        act = ACTIVATIONS[self.activation]
-        x = jnp.concatenate([obs, action], axis=-1)
-        for width in self.hidden:
-            x = nn.Dense(width)(x)
-            x = act(nn.LayerNorm()(x) if self.layer_norm else x)
+        x = hidden_layers(jnp.concatenate([obs, action], axis=-1), self.hidden, self.activation,
+                          self.layer_norm)
         out = nn.Dense(self.num_atoms)(x)
         return out[..., 0] if self.num_atoms == 1 else out
 
