@@ -221,11 +221,21 @@ def copy_states(states, parents, copied, salt: int):
 
 
 def set_hp(states, hp: dict):
-    """The states with their hyper-parameter leaves replaced ({name: [R]}, dtypes kept)."""
-    import jax.numpy as jnp
+    """The states with their hyper-parameter leaves replaced ({name: [R]}, dtypes and device
+    layout kept: runs sharded over devices stay so)."""
+    import jax
 
-    new = {k: jnp.asarray(hp[k], v.dtype) if k in hp else v for k, v in states.hp.items()}
+    new = {k: jax.device_put(np.asarray(hp[k], v.dtype), v.sharding) if k in hp else v
+           for k, v in states.hp.items()}
     return states.replace(hp=new)
+
+
+def keep_layout(new, like):
+    """`new` with each leaf on the devices and in the layout of `like`'s (a gather's output is
+    not sharded the way its input was; the compiled training chunk expects the input's)."""
+    import jax
+
+    return jax.tree.map(lambda n, o: jax.device_put(n, o.sharding), new, like)
 
 
 class PBT:
@@ -271,7 +281,8 @@ class PBT:
         self.return_sum[:] = 0.0
         self.episodes[:] = 0.0
         if copied.any():
-            states = self._copy_fn()(states, parents, copied, np.uint32(info.index))
+            states = keep_layout(self._copy_fn()(states, parents, copied,
+                                                 np.uint32(info.index)), states)
         states = set_hp(states, {k: np.array([h[k] for h in new_hp], np.float32)
                                  for k in new_hp[0]})
         self.write_csv()

@@ -79,6 +79,35 @@ def devices_mode():
     out["envs_param_replicated"] = bool(jax.tree.leaves(s8.params)[0].sharding.is_fully_replicated)
     out["grad_norm"] = float(np.linalg.norm(g1))
     out["grad_max_abs_diff"] = float(np.max(np.abs(g1 - g8)))
+
+    # PBT with its members sharded: 2 seeds x 4 members over 8 devices and over 1, 6 chunks of
+    # 4 updates, an exploit every 2 chunks; the host's ranking and lineage the same.
+    from jaxrl.config import RunConfig
+    from jaxrl.run import train
+
+    cfg_p = a2c.A2CConfig(num_envs=8, rollout_len=8)
+    pbt_out = {}
+    for devices in ("1", "8"):
+        run = RunConfig(algo="a2c", total_steps=1_536, chunk_updates=4, checkpoint_every=0,
+                        eval_episodes=2, pbt=4, pbt_interval=2, num_seeds=2,
+                        pbt_fields=("lr", "ent_coef"), devices=devices)
+        with tempfile.TemporaryDirectory() as tmp:
+            summary = train(run, cfg_p, quiet=True, out_dir=tmp)
+            with open(os.path.join(tmp, "pbt.csv")) as f:
+                pbt_out[devices] = (f.read(), summary)
+    one_csv, one_summary = pbt_out["1"]
+    eight_csv, eight_summary = pbt_out["8"]
+    out["pbt_exploits"] = eight_summary["pbt"]["exploits"]
+    out["pbt_compiles"] = eight_summary["compiles"]
+    out["pbt_devices_used"] = len(jax.tree.leaves(eight_summary["states"].params)[0]
+                                  .sharding.device_set)
+    def lineage(text):  # every column but the score (float rounding may move its last digits)
+        return [r.split(",")[:4] + r.split(",")[5:] for r in text.splitlines()]
+
+    out["pbt_rows"] = len(eight_csv.splitlines())
+    out["pbt_same_lineage"] = lineage(one_csv) == lineage(eight_csv)
+    out["pbt_max_abs_diff"] = float(np.max(np.abs(flat(one_summary["states"].params)
+                                                  - flat(eight_summary["states"].params))))
     print(json.dumps(out))
 
 

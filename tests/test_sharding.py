@@ -52,6 +52,15 @@ def test_one_seed_with_its_envs_sharded_has_the_one_device_gradient(eight_device
     assert r["grad_max_abs_diff"] <= 1e-6, r  # 1.8e-7 measured: the all-reduce's order
 
 
+def test_pbt_members_sharded_over_eight_devices_keep_the_one_device_lineage(eight_devices):
+    r = eight_devices
+    assert r["pbt_exploits"] == 2 and r["pbt_compiles"] == 1, r
+    assert r["pbt_rows"] == 1 + 2 * 8, r  # the header and a row per run per exploit
+    assert r["pbt_devices_used"] == 8, r
+    assert r["pbt_same_lineage"], r  # the same parents and hyper-parameters at each exploit
+    assert r["pbt_max_abs_diff"] <= 1e-5, r
+
+
 def test_checkpoints_restore_onto_another_device_count(eight_devices):
     assert eight_devices["restore_1_device_exact"] and eight_devices["restore_8_devices_exact"]
 
