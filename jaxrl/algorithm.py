@@ -21,7 +21,7 @@ import jax.numpy as jnp
 
 def field(default, help: str, static: bool = False, low: float | None = None,
           high: float | None = None, low_open: bool = False, choices: tuple | None = None,
-          **kw):
+          empty_ok: bool = False, **kw):
     """A config field with its `--help` text.
 
     static: a float that shapes the program (what state it keeps), so it is not a traced
@@ -29,9 +29,10 @@ def field(default, help: str, static: bool = False, low: float | None = None,
     low, high: the valid range (inclusive; `low_open`: `low` itself excluded), checked before a
         run starts. Integers are positive unless the config lists them in `zero_means_unset`.
     choices: the values a string field may take, checked before a run starts.
+    empty_ok: a tuple of layer widths that may be empty (it then means another field's).
     """
     metadata = {"help": help, "static": static, "low": low, "high": high, "low_open": low_open,
-                "choices": choices}
+                "choices": choices, "empty_ok": empty_ok}
     return dataclasses.field(default=default, metadata=metadata, **kw)
 
 

@@ -284,7 +284,8 @@ def _validate(run: RunConfig, algo_cfg, env, env_params) -> None:
         choices = f.metadata.get("choices")
         if choices and value not in choices:
             raise ConfigError(f"{flag} must be one of {', '.join(choices)}, got {value!r}")
-        if isinstance(value, tuple) and (not value or any(w <= 0 for w in value)):
+        if isinstance(value, tuple) and ((not value and not f.metadata.get("empty_ok"))
+                                         or any(w <= 0 for w in value)):
             raise ConfigError(f"{flag} needs positive layer widths, got {value}")
     if hasattr(algo_cfg, "activation"):
         from jaxrl.networks import ACTIVATIONS

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from jaxrl.config import algo_config_class, load_presets, preset
+from jaxrl.config import ALGORITHMS, algo_config_class, load_presets, preset, validate
 from jaxrl.flags import build_parser, parse_args
 
 PRESETS = sorted(load_presets())
@@ -26,6 +26,16 @@ def test_every_preset_resolves(algo, env_id):
         assert type(got) is type(getattr(algo_config_class(algo)(), name)), name
     for name, value in values.get("env_params", {}).items():
         assert run.env_params[name] == value
+    validate(run, cfg)  # every check a run passes before it starts (a preset that fails: a bug)
+
+
+@pytest.mark.parametrize("algo", sorted(ALGORITHMS))
+def test_every_algorithms_own_defaults_pass_the_checks(algo):
+    """The config class's defaults (what a run of an env no preset names gets) are a valid
+    run on a classic task of the algorithm's action space."""
+    env = "CartPole-v1" if "discrete" in ALGORITHMS[algo][2] else "Pendulum-v1"
+    run, _, _ = parse_args(["--algo", algo, "--env", env])
+    validate(run, algo_config_class(algo)())
 
 
 def test_an_exact_id_before_its_family_pattern():

@@ -27,7 +27,7 @@ class OffPolicyConfig:
     gradient_steps: int = field(1, "learning steps (critics, actor) per update")
     hidden: tuple[int, ...] = field((256, 256), "hidden layer widths of actor and critics")
     critic_hidden: tuple[int, ...] = field((), "hidden layer widths of the critics, when wider "
-                                                "than the actor's (empty: hidden)")
+                                                "than the actor's (empty: hidden)", empty_ok=True)
     activation: str = field("relu", "activation: tanh, relu, elu, gelu or silu")
     layer_norm: bool = field(False, "LayerNorm before each hidden activation of the critics")
     actor_lr: float = field(1e-3, "actor learning rate", low=0.0, low_open=True)
