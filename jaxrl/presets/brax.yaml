@@ -39,9 +39,9 @@ brax-ant:
     hidden: [256, 256]
     activation: silu
   # The off-policy scale recipe (FastTD3's structure, Seo et al. 2025): 1,024 envs into one
-  # 2.1M-transition buffer on the device (~0.6 GB), minibatches of 8,192, 2 gradient steps per
-  # step of all envs, wide LayerNorm critics over 101 atoms (C51), 3-step targets, per-env
-  # noise std in [0.001, 0.4]. Starting points, not yet measured (docs/benchmarks.md).
+  # 2.1M-transition buffer on the device (0.55 GB a seed), minibatches of 8,192, 2 gradient
+  # steps per step of all envs, wide LayerNorm critics over 101 atoms (C51), 3-step targets,
+  # per-env noise std in [0.001, 0.4]. Starting points, not yet measured (docs/benchmarks.md).
   ddpg:
     total_steps: 50000000
     num_envs: 1024
