@@ -230,14 +230,6 @@ def set_hp(states, hp: dict):
     return states.replace(hp=new)
 
 
-def keep_layout(new, like):
-    """`new` with each leaf on the devices and in the layout of `like`'s (a gather's output is
-    not sharded the way its input was; the compiled training chunk expects the input's)."""
-    import jax
-
-    return jax.tree.map(lambda n, o: jax.device_put(n, o.sharding), new, like)
-
-
 class PBT:
     """The host side of a PBT run: a loop transform `(ChunkInfo, states) -> states`."""
 
@@ -281,18 +273,21 @@ class PBT:
         self.return_sum[:] = 0.0
         self.episodes[:] = 0.0
         if copied.any():
-            states = keep_layout(self._copy_fn()(states, parents, copied,
-                                                 np.uint32(info.index)), states)
+            states = self._copy_fn(states)(states, parents, copied, np.uint32(info.index))
         states = set_hp(states, {k: np.array([h[k] for h in new_hp], np.float32)
                                  for k in new_hp[0]})
         self.write_csv()
         return states
 
-    def _copy_fn(self):
+    def _copy_fn(self, states):
+        """The jitted copy, its output laid out as its input (runs sharded over devices stay
+        sharded: a replicated gather would hold every run's state, replay buffers included, on
+        every device; the compiled training chunk expects the input's layout)."""
         if self._copy is None:
             import jax
 
-            self._copy = jax.jit(copy_states)  # one compile: the salt is traced
+            layout = jax.tree.map(lambda x: x.sharding, states)
+            self._copy = jax.jit(copy_states, out_shardings=layout)  # one compile: salt traced
         return self._copy
 
     # -- persistence ----------------------------------------------------------------------------
