@@ -152,12 +152,17 @@ def render(all_records: list[tuple[str, dict]]) -> str:
     return "\n".join(lines).rstrip() + "\n"
 
 
+README_MIN_SEEDS = 4  # fewer seeds are a probe, not a result
+
+
 def readme_table(all_records: list[tuple[str, dict]]) -> str:
     """The README's short table: per (algo, env), its newest record of the preset (no sweep
-    config), in the order of the results page's families."""
+    config, not a PBT population's best member, at least 4 independent seeds), in the order of
+    the results page's families."""
     newest: dict[tuple[str, str], dict] = {}
     for _, r in all_records:
-        if r.get("kind") == "throughput" or r.get("config"):
+        if (r.get("kind") == "throughput" or r.get("config") or r.get("pbt")
+                or r["seeds"] < README_MIN_SEEDS):
             continue
         key = (r["algo"], r["env"])
         if key not in newest or r["date"] >= newest[key]["date"]:

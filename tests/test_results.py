@@ -40,6 +40,27 @@ def test_readme_results_table_is_current():
         "README.md's results table is stale: run python benchmarks/report.py"
 
 
+def test_the_readme_table_shows_preset_results_only():
+    base = {"algo": "a2c", "env": "CartPole-v1", "env_params": {}, "device": "cpu",
+            "date": "2026-12-20", "commit": "abc", "command": "python x.py", "seeds": 8,
+            "env_steps_per_seed": 100, "wall_seconds": 1.5, "compile_seconds": 0.5,
+            "eval_episodes": 4, "return_per_seed": [500.0] * 8, "sampled_return_per_seed": None,
+            "success_per_seed": None}
+    newer = {"date": "2026-12-21", "return_per_seed": [1.0], "seeds": 1}
+    rows = [("a", base),
+            ("b", {**base, **newer}),  # one seed: a probe
+            ("c", {**base, **newer, "seeds": 8, "return_per_seed": [2.0] * 8,
+                   "pbt": {"members_per_seed": 16, "interval_chunks": 2}}),
+            ("d", {**base, **newer, "seeds": 8, "return_per_seed": [3.0] * 8,
+                   "config": {"lr": 0.1}})]  # a sweep member
+    table = report.readme_table(rows)
+    assert "500.0" in table and "| 1.0" not in table and "2.0" not in table \
+        and "3.0" not in table, table
+    table = report.readme_table(rows + [("e", {**base, **newer, "seeds": 4,
+                                               "return_per_seed": [7.0] * 4})])
+    assert "7.0" in table and "500.0" not in table, table
+
+
 def test_the_schema_check_catches_what_it_should():
     good = {"algo": "dqn", "env": "CartPole-v1", "env_params": {}, "device": "cpu",
             "date": "2026-12-23", "commit": "abc", "command": "python x.py", "seeds": 2,
