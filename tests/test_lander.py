@@ -26,6 +26,7 @@ from scipy import stats
 import envs
 from envs import lander
 from envs.lander import physics
+from envs.lander.scene import scene_of
 
 SEEDS = 500
 PARAMS = lander.LunarLanderParams()
@@ -386,3 +387,45 @@ def test_the_world_step_jitted_once_steps_exactly_as_the_inlined_one(monkeypatch
     assert int(jnp.sum(jitted[2])) >= 2, "fewer than two episodes ended: too few contacts"
     for a, b in zip(jitted, inline):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_both_legs_contact_solves_vmapped_equal_the_legs_one_after_the_other():
+    """The world step solves the two legs' contacts as one program vmapped over the legs
+    (`contact_solve_velocity_both`, `contact_solve_position_both`): op by op (eager, so no
+    compiler rounding between them) it must give exactly what the sequential solves give, on
+    random points with some inactive, and with a fence (the CPU's) applied."""
+    scene = scene_of(PARAMS)
+    rng = np.random.default_rng(0)
+    f32 = lambda *s: jnp.asarray(rng.normal(size=s), jnp.float32)  # noqa: E731
+    idx = physics.IDX
+    V = [(f32(), f32(), f32()) for _ in range(3)]
+    cp = {i: (jnp.bool_(rng.random() < 0.7), f32(), f32(), f32(), f32(),
+              jnp.abs(f32()) + 0.1, jnp.abs(f32()) + 0.1) for i in idx}
+    ni = {i: jnp.abs(f32()) for i in idx}
+    ti = {i: f32() for i in idx}
+    fence = physics.loop_fence(jnp.int32(0), PARAMS.replace(solver_fences=True))
+    got = (list(V), dict(ni), dict(ti))
+    want = (list(V), dict(ni), dict(ti))
+    physics.contact_solve_velocity_both(scene, got[0], cp, got[1], got[2], scene.leg_friction,
+                                        fence=fence)
+    physics.contact_solve_velocity(scene, want[0], cp, want[1], want[2], scene.leg_friction,
+                                   fence=fence)
+    got_leaves, want_leaves = jax.tree.leaves(got), jax.tree.leaves(want)
+    assert len(got_leaves) == len(want_leaves) == 9 + 16
+    for g, w in zip(got_leaves, want_leaves):
+        np.testing.assert_array_equal(np.asarray(g), np.asarray(w))
+    moved = [not np.array_equal(a, b) for a, b in zip(jax.tree.leaves(got[0]),
+                                                       jax.tree.leaves(V))]
+    assert sum(moved) >= 6  # both legs' bodies moved (the hull, body 0, does not)
+
+    m = physics.Manifold(active=jnp.asarray(rng.random((2, 2, 2)) < 0.7),
+                         local=f32(2, 2, 2, 2) * 0.1, feature=jnp.zeros((2, 2, 2), jnp.int32),
+                         normal=jnp.asarray([[[0.0, 1.0], [0.6, 0.8]], [[-0.6, 0.8], [0.0, 1.0]]],
+                                            jnp.float32),
+                         plane=jnp.full((2, 2, 2), 0.05, jnp.float32))  # penetrating
+    c, a = f32(3, 2) * 0.1, f32(3) * 0.1
+    got = physics.contact_solve_position_both(scene, c, a, m, physics.BAUMGARTE)
+    want = physics.contact_solve_position(scene, c, a, m, physics.BAUMGARTE)
+    for g, w in zip(got, want):
+        np.testing.assert_array_equal(np.asarray(g), np.asarray(w))
+    assert not np.array_equal(np.asarray(got[0]), np.asarray(c))

@@ -512,6 +512,59 @@ def contact_solve_velocity(scene, V, cp, ni, ti, friction, legs=(1, 0), fence=_n
                 V[b], ni[i] = fence((V[b], ni[i]))
 
 
+def _stack_legs(per_leg):
+    """[leg 0's pytree, leg 1's] -> one pytree with a leading leg axis."""
+    return jax.tree.map(lambda *x: jnp.stack(x), *per_leg)
+
+
+def contact_solve_velocity_both(scene, V, cp, ni, ti, friction, fence=_no_fence):
+    """`contact_solve_velocity` over both legs' points as one program vmapped over the legs.
+
+    The same arithmetic as the two legs one after the other: leg 1's points act on body 2 only
+    and leg 0's on body 1 only, so the legs' Gauss-Seidel sweeps are independent and their
+    order does not matter; the scene has one leg mass and inertia, so each leg runs as leg 0's
+    code on its own body. (The compiled program is half the size; XLA may round an operation
+    of it differently in the last bit, which the Box2D reference tests absorb.) Same arguments
+    as `contact_solve_velocity` (updated in place)."""
+    keys = [(s, k) for s in (0, 1) for k in (0, 1)]
+
+    def one(Vb, cpl, nil, til):
+        Vl = [None, Vb, None]
+        cp0 = {(0, s, k): cpl[s, k] for s, k in keys}
+        ni0 = {(0, s, k): nil[s, k] for s, k in keys}
+        ti0 = {(0, s, k): til[s, k] for s, k in keys}
+        contact_solve_velocity(scene, Vl, cp0, ni0, ti0, friction, legs=(0,), fence=fence)
+        return Vl[1], {sk: ni0[(0, *sk)] for sk in keys}, {sk: ti0[(0, *sk)] for sk in keys}
+
+    leg_view = lambda d, leg: {sk: d[(leg, *sk)] for sk in keys}  # noqa: E731
+    Vs, nis, tis = jax.vmap(one)(_stack_legs([V[1], V[2]]),
+                                 _stack_legs([leg_view(cp, 0), leg_view(cp, 1)]),
+                                 _stack_legs([leg_view(ni, 0), leg_view(ni, 1)]),
+                                 _stack_legs([leg_view(ti, 0), leg_view(ti, 1)]))
+    for leg in (0, 1):
+        V[leg + 1] = jax.tree.map(lambda x: x[leg], Vs)
+        for sk in keys:
+            ni[(leg, *sk)] = nis[sk][leg]
+            ti[(leg, *sk)] = tis[sk][leg]
+
+
+def contact_solve_position_both(scene, c, a, manifolds: Manifold, baumgarte):
+    """`contact_solve_position` over both legs as one program vmapped over the legs (the same
+    arithmetic, for the reasons `contact_solve_velocity_both` gives; the min separation is the
+    min over both)."""
+    order = jnp.array([[0, 1, 2], [0, 2, 1]])
+
+    def one(o, m):
+        m0 = jax.tree.map(lambda x: jnp.zeros_like(x).at[0].set(x[0]), m)
+        c2, a2, sep = contact_solve_position(scene, c[o], a[o], m0, baumgarte, legs=(0,))
+        return c2[1], a2[1], sep
+
+    legs_first = jnp.array([[0, 1], [1, 0]])  # each leg's manifolds moved to leg slot 0
+    cl, al, seps = jax.vmap(one)(order, jax.vmap(
+        lambda lo: jax.tree.map(lambda x: x[lo], manifolds))(legs_first))
+    return c.at[1:].set(cl), a.at[1:].set(al), jnp.min(seps)
+
+
 def contact_scalars(cp: ContactPoints):
     return {(l, s, k): (cp.active[l, s, k], cp.nx[l, s, k], cp.ny[l, s, k], cp.rx[l, s, k],
                         cp.ry[l, s, k], cp.normal_mass[l, s, k], cp.tangent_mass[l, s, k])
@@ -815,7 +868,7 @@ def world_step(scene: Scene, ph: Physics, terrain: Terrain, force, torque, param
         fence = loop_fence(i, params)
         joint_solve_velocity(scene, V, jsc, ji, mi, limit_state, h, fence)
         if contacts:
-            contact_solve_velocity(scene, V, cps, ni, ti, scene.leg_friction, fence=fence)
+            contact_solve_velocity_both(scene, V, cps, ni, ti, scene.leg_friction, fence=fence)
         return tuple(V), tuple(ji), tuple(mi), ni, ti
 
     carry = (tuple(to_list(v, w)),
@@ -837,7 +890,7 @@ def world_step(scene: Scene, ph: Physics, terrain: Terrain, force, torque, param
     def pos_body(carry):
         i, c, a, _ = carry
         if contacts:
-            c, a, min_sep = contact_solve_position(scene, c, a, manifolds, BAUMGARTE)
+            c, a, min_sep = contact_solve_position_both(scene, c, a, manifolds, BAUMGARTE)
         else:
             min_sep = jnp.float32(0.0)
         c, a, joints_ok = joint_solve_position(scene, c, a, limit_state, js.motor_mass)
@@ -913,8 +966,6 @@ def solve_toi(scene, b0: Bodies, b1: Bodies, terrain, leg_touching, flags, hull_
               h, awake, d0h):
     """`d0h`: the hull's distances to its segments at the start of the step (the collide's)."""
     segments = terrain.x.shape[0] - 1
-    n = segments
-    dx = (terrain.x[-1] - terrain.x[0]) / n
 
     # Hull: detection only (its contact ends the episode).
     slots_h, d1h = hull_distance(scene, b1.c[0], b1.a[0], terrain)
@@ -923,65 +974,84 @@ def solve_toi(scene, b0: Bodies, b1: Bodies, terrain, leg_touching, flags, hull_
                                                       segments) & hull_event)
     hull_begin = hull_event
 
+    # Each leg's TOI reads and writes its own body only (its contact solves never touch the
+    # hull or the other leg), so the two are independent: one program for a leg, vmapped over
+    # both (half the code of writing them out; the same arithmetic element by element, up to
+    # XLA's last-bit rounding of the new program).
+    # `_toi_leg` is written for leg 0 on bodies reordered so that the leg's body is at index 1;
+    # both legs have the same mass, inertia and shape, so for leg 1 this is its own solve.
+    order = jnp.array([[0, 1, 2], [0, 2, 1]])
+    reorder = lambda bodies: jax.vmap(lambda o: jax.tree.map(lambda x: x[o], bodies))(order)
+    c_end, a_end, v_end, w_end, event, f, touch = jax.vmap(
+        lambda p0, p1, lt, fl: _toi_leg(scene, p0, p1, terrain, lt, fl, params, h, awake)
+    )(reorder(b0), reorder(b1), leg_touching, flags)
     c, a, v, w = b1.c, b1.a, b1.v, b1.w
-    new_flags = []
-    new_touch = []
     for leg in (0, 1):
         b = leg + 1
-        # Distances of the four vertices at the start and end of the step, each against the
-        # segment under it at the end of the step.
-        _, px1 = _leg_vertex_distance(scene, b1.c[b], b1.a[b], terrain, jnp.zeros(4, jnp.int32))
-        seg = jnp.clip(jnp.floor((px1 - terrain.x[0]) / dx).astype(jnp.int32), 0, n - 1)
-        d0, _ = _leg_vertex_distance(scene, b0.c[b], b0.a[b], terrain, seg)
-        d1, _ = _leg_vertex_distance(scene, b1.c[b], b1.a[b], terrain, seg)
-        alpha, event = _time_of_impact(d0, d1)
-        event = event & awake
-        # Advance the sweep to alpha.
-        ct = b0.c[b] + alpha * (b1.c[b] - b0.c[b])
-        at = b0.a[b] + alpha * (b1.a[b] - b0.a[b])
-        one = Bodies(c=c.at[b].set(ct), a=a.at[b].set(at), v=v, w=w)
-        # This leg's manifolds only; the other leg's slots stay empty (inactive).
-        slots, mine = one_leg_manifolds(scene, ct, at, terrain)
-        manifolds = jax.tree.map(
-            lambda x: jnp.zeros((2,) + x.shape, x.dtype).at[leg].set(x), mine)
-        slot_touch = jnp.any(mine.active, axis=-1)
-        touch = scatter_touching(slots, slot_touch, segments)
-        f, _ = flag_events(leg_touching[leg], touch, flags[leg])
-        # Is the TOI contact solid? (Box2D restores the sweep when it is not.)
-        event = event & jnp.any(slot_touch)
+        c = jnp.where(event[leg], c.at[b].set(c_end[leg]), c)
+        a = jnp.where(event[leg], a.at[b].set(a_end[leg]), a)
+        v = jnp.where(event[leg], v.at[b].set(v_end[leg]), v)
+        w = jnp.where(event[leg], w.at[b].set(w_end[leg]), w)
+    new_flags = jnp.where(event, f, flags)
+    new_touch = jnp.where(event[:, None], touch, leg_touching)
+    return Bodies(c=c, a=a, v=v, w=w), new_touch, new_flags, hull_touching, hull_begin
 
-        def toi_pos(i, carry):
-            cc, aa, done = carry
-            c2, a2, min_sep = contact_solve_position(scene, cc, aa, manifolds, TOI_BAUMGARTE,
-                                                     legs=(leg,))
-            cc = jnp.where(done, cc, c2)
-            aa = jnp.where(done, aa, a2)
-            return cc, aa, done | (min_sep >= -1.5 * LINEAR_SLOP)
 
-        cs_, as_, _ = jax.lax.fori_loop(0, TOI_POSITION_ITERATIONS, toi_pos,
-                                        (one.c, one.a, jnp.bool_(False)))
-        solved = Bodies(c=cs_, a=as_, v=v, w=w)
-        cp = contact_velocity_setup(scene, solved, manifolds, legs=(leg,))
+def _toi_leg(scene, b0: Bodies, b1: Bodies, terrain, leg_touching, flag, params, h, awake):
+    """One leg's TOI sub-step, for the leg whose body is at index 1 of `b0`/`b1` (the start and
+    end of the step): (its body's c, a, v, w after the sub-step, whether it had a TOI event,
+    its ground_contact flag and touched segments after it)."""
+    segments = terrain.x.shape[0] - 1
+    n = segments
+    dx = (terrain.x[-1] - terrain.x[0]) / n
+    leg, b = 0, 1
+    c, a, v, w = b1.c, b1.a, b1.v, b1.w
+    # Distances of the four vertices at the start and end of the step, each against the
+    # segment under it at the end of the step.
+    _, px1 = _leg_vertex_distance(scene, b1.c[b], b1.a[b], terrain, jnp.zeros(4, jnp.int32))
+    seg = jnp.clip(jnp.floor((px1 - terrain.x[0]) / dx).astype(jnp.int32), 0, n - 1)
+    d0, _ = _leg_vertex_distance(scene, b0.c[b], b0.a[b], terrain, seg)
+    d1, _ = _leg_vertex_distance(scene, b1.c[b], b1.a[b], terrain, seg)
+    alpha, event = _time_of_impact(d0, d1)
+    event = event & awake
+    # Advance the sweep to alpha.
+    ct = b0.c[b] + alpha * (b1.c[b] - b0.c[b])
+    at = b0.a[b] + alpha * (b1.a[b] - b0.a[b])
+    one = Bodies(c=c.at[b].set(ct), a=a.at[b].set(at), v=v, w=w)
+    # This leg's manifolds only; the other leg's slots stay empty (inactive).
+    slots, mine = one_leg_manifolds(scene, ct, at, terrain)
+    manifolds = jax.tree.map(lambda x: jnp.zeros((2,) + x.shape, x.dtype).at[leg].set(x), mine)
+    slot_touch = jnp.any(mine.active, axis=-1)
+    touch = scatter_touching(slots, slot_touch, segments)
+    f, _ = flag_events(leg_touching, touch, flag)
+    # Is the TOI contact solid? (Box2D restores the sweep when it is not.)
+    event = event & jnp.any(slot_touch)
 
-        cps = contact_scalars(cp)
-        zero = {i: jnp.float32(0.0) for i in IDX}
+    def toi_pos(i, carry):
+        cc, aa, done = carry
+        c2, a2, min_sep = contact_solve_position(scene, cc, aa, manifolds, TOI_BAUMGARTE,
+                                                 legs=(leg,))
+        cc = jnp.where(done, cc, c2)
+        aa = jnp.where(done, aa, a2)
+        return cc, aa, done | (min_sep >= -1.5 * LINEAR_SLOP)
 
-        def toi_vel(i, carry):
-            V, ni, ti = list(carry[0]), dict(carry[1]), dict(carry[2])
-            contact_solve_velocity(scene, V, cps, ni, ti, scene.leg_friction, legs=(leg,),
-                                   fence=loop_fence(i, params))
-            return tuple(V), ni, ti
+    cs_, as_, _ = jax.lax.fori_loop(0, TOI_POSITION_ITERATIONS, toi_pos,
+                                    (one.c, one.a, jnp.bool_(False)))
+    solved = Bodies(c=cs_, a=as_, v=v, w=w)
+    cp = contact_velocity_setup(scene, solved, manifolds, legs=(leg,))
 
-        V, _, _ = jax.lax.fori_loop(0, params.toi_velocity_iterations, toi_vel,
-                                    (tuple(to_list(v, w)), zero, zero))
-        v2, w2 = from_list(V)
-        c_end, a_end, v_end, w_end = integrate_positions(cs_[b:b + 1], as_[b:b + 1], v2[b:b + 1],
-                                                         w2[b:b + 1], (1.0 - alpha) * h)
-        c = jnp.where(event, c.at[b].set(c_end[0]), c)
-        a = jnp.where(event, a.at[b].set(a_end[0]), a)
-        v = jnp.where(event, v.at[b].set(v_end[0]), v)
-        w = jnp.where(event, w.at[b].set(w_end[0]), w)
-        new_flags.append(jnp.where(event, f, flags[leg]))
-        new_touch.append(jnp.where(event, touch, leg_touching[leg]))
-    return (Bodies(c=c, a=a, v=v, w=w), jnp.stack(new_touch), jnp.stack(new_flags),
-            hull_touching, hull_begin)
+    cps = contact_scalars(cp)
+    zero = {i: jnp.float32(0.0) for i in IDX}
+
+    def toi_vel(i, carry):
+        V, ni, ti = list(carry[0]), dict(carry[1]), dict(carry[2])
+        contact_solve_velocity(scene, V, cps, ni, ti, scene.leg_friction, legs=(leg,),
+                               fence=loop_fence(i, params))
+        return tuple(V), ni, ti
+
+    V, _, _ = jax.lax.fori_loop(0, params.toi_velocity_iterations, toi_vel,
+                                (tuple(to_list(v, w)), zero, zero))
+    v2, w2 = from_list(V)
+    c_end, a_end, v_end, w_end = integrate_positions(cs_[b:b + 1], as_[b:b + 1], v2[b:b + 1],
+                                                     w2[b:b + 1], (1.0 - alpha) * h)
+    return c_end[0], a_end[0], v_end[0], w_end[0], event, f, touch
