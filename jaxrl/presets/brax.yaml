@@ -20,7 +20,9 @@ brax-ant:
     grad_clip: global  # as measured (7,138 greedy)
     hidden: [256, 256]
     activation: silu
-  a2c:  # a starting point, not yet measured (docs/benchmarks.md has the command)
+  # A starting point: on an H200 (2026-12-24, 4 seeds, 7 programs sharing the GPU) its training
+  # return rose to 1,240 at 28.7M steps, then collapsed (greedy -1,361 median at 62M, 421 s).
+  a2c:
     total_steps: 100000000
     num_envs: 2048
     rollout_len: 16
@@ -41,7 +43,9 @@ brax-ant:
   # The off-policy scale recipe (FastTD3's structure, Seo et al. 2025): 1,024 envs into one
   # 2.1M-transition buffer on the device (0.55 GB a seed), minibatches of 8,192, 2 gradient
   # steps per step of all envs, wide LayerNorm critics over 101 atoms (C51), 3-step targets,
-  # per-env noise std in [0.001, 0.4]. Starting points, not yet measured (docs/benchmarks.md).
+  # per-env noise std in [0.001, 0.4]. Starting points: TD3's, on an H200 (2026-12-24, 4 seeds,
+  # 7 programs sharing the GPU), reached greedy 1,658 median [1,403, 1,766] at 4.8M steps in
+  # 274 s (9.6e4 steps/s), still rising; DDPG's and SAC's are not yet measured.
   ddpg:
     total_steps: 50000000
     num_envs: 1024
