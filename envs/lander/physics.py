@@ -512,6 +512,18 @@ def contact_solve_velocity(scene, V, cp, ni, ti, friction, legs=(1, 0), fence=_n
                 V[b], ni[i] = fence((V[b], ni[i]))
 
 
+# Bodies reordered per leg so that the leg's own body is at index 1 (hull, leg 0's, leg 1's ->
+# hull, this leg's, the other's): each leg's solve then runs as leg 0's code (`_per_leg`).
+_LEG_BODY_ORDER = ((0, 1, 2), (0, 2, 1))
+
+
+def _per_leg(x):
+    """(2, ...) views of an array or pytree whose leading axis is the bodies: leg l's view has
+    its own body at index 1."""
+    order = jnp.array(_LEG_BODY_ORDER)
+    return jax.vmap(lambda o: jax.tree.map(lambda y: y[o], x))(order)
+
+
 def _stack_legs(per_leg):
     """[leg 0's pytree, leg 1's] -> one pytree with a leading leg axis."""
     return jax.tree.map(lambda *x: jnp.stack(x), *per_leg)
@@ -552,15 +564,13 @@ def contact_solve_position_both(scene, c, a, manifolds: Manifold, baumgarte):
     """`contact_solve_position` over both legs as one program vmapped over the legs (the same
     arithmetic, for the reasons `contact_solve_velocity_both` gives; the min separation is the
     min over both)."""
-    order = jnp.array([[0, 1, 2], [0, 2, 1]])
 
-    def one(o, m):
-        m0 = jax.tree.map(lambda x: jnp.zeros_like(x).at[0].set(x[0]), m)
-        c2, a2, sep = contact_solve_position(scene, c[o], a[o], m0, baumgarte, legs=(0,))
+    def one(c_l, a_l, m):  # leg 0's code: reads leg slot 0 of m and moves body 1 only
+        c2, a2, sep = contact_solve_position(scene, c_l, a_l, m, baumgarte, legs=(0,))
         return c2[1], a2[1], sep
 
     legs_first = jnp.array([[0, 1], [1, 0]])  # each leg's manifolds moved to leg slot 0
-    cl, al, seps = jax.vmap(one)(order, jax.vmap(
+    cl, al, seps = jax.vmap(one)(_per_leg(c), _per_leg(a), jax.vmap(
         lambda lo: jax.tree.map(lambda x: x[lo], manifolds))(legs_first))
     return c.at[1:].set(cl), a.at[1:].set(al), jnp.min(seps)
 
@@ -980,11 +990,9 @@ def solve_toi(scene, b0: Bodies, b1: Bodies, terrain, leg_touching, flags, hull_
     # XLA's last-bit rounding of the new program).
     # `_toi_leg` is written for leg 0 on bodies reordered so that the leg's body is at index 1;
     # both legs have the same mass, inertia and shape, so for leg 1 this is its own solve.
-    order = jnp.array([[0, 1, 2], [0, 2, 1]])
-    reorder = lambda bodies: jax.vmap(lambda o: jax.tree.map(lambda x: x[o], bodies))(order)
     c_end, a_end, v_end, w_end, event, f, touch = jax.vmap(
         lambda p0, p1, lt, fl: _toi_leg(scene, p0, p1, terrain, lt, fl, params, h, awake)
-    )(reorder(b0), reorder(b1), leg_touching, flags)
+    )(_per_leg(b0), _per_leg(b1), leg_touching, flags)
     c, a, v, w = b1.c, b1.a, b1.v, b1.w
     for leg in (0, 1):
         b = leg + 1
