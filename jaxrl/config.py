@@ -100,6 +100,9 @@ class RunConfig:
     pbt_fields: tuple = ()
     pbt_ranges: dict = dataclasses.field(default_factory=dict)  # {name: (low, high)}
     pbt_schedule: str | None = None
+    # > 0: rank PBT members by this many greedy episodes each (keys of their own per exploit,
+    # never the final evaluation's); 0: by the interval's training episodes
+    pbt_eval_episodes: int = 0
 
 
 def algo_module(name: str):
@@ -164,6 +167,11 @@ def _check_int_ranges(run: RunConfig, algo_cfg) -> None:
 
 
 def _validate_pbt(run: RunConfig, algo_cfg, batch: bool) -> None:
+    if run.pbt_eval_episodes < 0:
+        raise ConfigError(f"--pbt-eval-episodes must be >= 0, got {run.pbt_eval_episodes}")
+    if run.pbt_eval_episodes and not run.pbt:
+        raise ConfigError("--pbt-eval-episodes ranks the members of a --pbt population: give "
+                          "--pbt N too")
     if not (run.pbt or run.pbt_schedule):
         return
     from jaxrl import pbt

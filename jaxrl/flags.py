@@ -57,6 +57,10 @@ RUN_FLAGS = {
     "pbt_fraction": (float, "share of each population copied (bottom) and copied from (top)"),
     "pbt_resample": (float, "chance that an explored hyper-parameter is drawn afresh from its "
                             "range instead of perturbed"),
+    "pbt_eval_episodes": (int, "with N > 0, PBT ranks each population's members by N greedy "
+                               "episodes each at every exploit (keys of their own, never the "
+                               "final evaluation's) instead of the interval's training "
+                               "episodes (0)"),
     "pbt_schedule": (str, "replay a PBT member's hyper-parameter schedule (a run folder's "
                           "pbt_schedule.json) as fixed settings on fresh seeds"),
 }

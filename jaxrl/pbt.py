@@ -4,7 +4,8 @@ A population of `members` runs per seed is vmapped like a sweep (run r is member
 r % S: each seed is a population of its own). The float hyper-parameters are leaves of every
 agent's state (`state.hp`), so between chunks the host can change them without a recompile.
 Every `interval` chunks each population is ranked by its members' score, the mean return of the
-training episodes they finished in the interval; each member in the bottom `fraction` copies
+training episodes they finished in the interval (or, given a `scorer`, of greedy episodes each
+member plays at the exploit: `--pbt-eval-episodes`); each member in the bottom `fraction` copies
 the whole state of a member drawn from the top `fraction` (params, optimizer state, targets,
 replay buffer, normaliser statistics, env states: one gather on the device) with its random keys
 folded apart so that the copy diverges, then explores: each searched hyper-parameter is, with
@@ -235,8 +236,11 @@ class PBT:
 
     def __init__(self, space: list[Space], members: int, seeds: int, hp: dict, interval: int,
                  fraction: float, perturb, resample: float, seed: int,
-                 out_dir: str | None = None):
+                 out_dir: str | None = None, scorer=None):
+        """`scorer(chunk, states) -> [R]`, if given, scores every run at each exploit and after
+        the last chunk (held-out greedy episodes) in place of the training episodes."""
         self.space, self.members, self.seeds = space, members, seeds
+        self.scorer = scorer
         self.interval, self.fraction, self.perturb = interval, fraction, tuple(perturb)
         self.resample, self.seed, self.out_dir = resample, seed, out_dir
         runs = members * seeds
@@ -254,11 +258,17 @@ class PBT:
     def __call__(self, info, states):
         self.return_sum += np.asarray(info.metrics["return_sum"], np.float64).reshape(-1)
         self.episodes += np.asarray(info.metrics["episodes"], np.float64).reshape(-1)
-        if (info.index + 1) % self.interval or info.last:
+        exploit = not ((info.index + 1) % self.interval or info.last)
+        if self.scorer is not None and (exploit or info.last):
+            scores = np.asarray(self.scorer(info.index, states), np.float64).reshape(-1)
+        elif exploit:
+            with np.errstate(invalid="ignore", divide="ignore"):
+                scores = np.where(self.episodes > 0, self.return_sum / self.episodes, np.nan)
+        else:
             return states
-        with np.errstate(invalid="ignore", divide="ignore"):
-            scores = np.where(self.episodes > 0, self.return_sum / self.episodes, np.nan)
         self.last_scores = scores
+        if not exploit:  # the last chunk, scored for best_runs
+            return states
         rng = np.random.default_rng([self.seed, info.index, 0x9B7])
         parents, copied = exploit_plan(scores, self.members, self.seeds, self.fraction, rng)
         new_hp = []
@@ -345,14 +355,18 @@ class PBT:
     # -- results ------------------------------------------------------------------------------
     def final_scores(self) -> np.ndarray:
         """Each run's score over the chunks since the last exploit (the last exploit's score
-        where none of its episodes finished since)."""
+        where none of its episodes finished since); with a scorer, its score after the last
+        chunk."""
+        if self.scorer is not None:
+            return self.last_scores
         with np.errstate(invalid="ignore", divide="ignore"):
             now = np.where(self.episodes > 0, self.return_sum / self.episodes, np.nan)
         return np.where(np.isfinite(now), now, self.last_scores)
 
     def best_runs(self) -> list[int]:
-        """Per seed, the run with the best final score (training episodes: no evaluation picks
-        it, so its evaluation is not selected on itself)."""
+        """Per seed, the run with the best final score (training episodes, or the scorer's
+        episodes on keys of their own: the final evaluation does not pick it, so its evaluation
+        is not selected on itself)."""
         scores = self.final_scores()
         best = []
         for s in range(self.seeds):

@@ -421,9 +421,16 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
     if run.pbt:
         from jaxrl import pbt
 
+        scorer = None
+        if run.pbt_eval_episodes:
+            member_scorer = selection_scorer(run, algo, env, env_params, run.pbt_eval_episodes)
+
+            def scorer(chunk, states):  # every member's mean greedy return
+                params = jax.tree.map(sharding.to_host, jax.vmap(algo.policy_params)(states))
+                return member_scorer(chunk, params)[:, 1]
         population = pbt.PBT(s.pbt_space, run.pbt, run.num_seeds, hp, run.pbt_interval,
                              run.pbt_fraction, run.pbt_perturb, run.pbt_resample, run.seed,
-                             out_dir if main_process else None)
+                             out_dir if main_process else None, scorer)
     if resume and ckpt_dir:
         found = restore_latest_states(ckpt_dir, states, env, report=_warn)
         if found is None:
@@ -602,7 +609,8 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
 
 def pbt_summary(run: RunConfig, population, initial_members, returns, out_dir, main_process):
     """What a PBT run found: per seed, the best member (by its training episodes since the
-    last exploit, not by the evaluation reported), its greedy evaluation, final
+    last exploit, or its --pbt-eval-episodes score after the last chunk; not by the evaluation
+    reported), its greedy evaluation, final
     hyper-parameters and schedule; with `out_dir`, pbt_schedule.json (seed 0's best member's
     schedule, which `--pbt-schedule` replays), pbt_best_config.json (a config that replays it)
     and pbt.png."""
@@ -615,6 +623,8 @@ def pbt_summary(run: RunConfig, population, initial_members, returns, out_dir, m
     per_run = returns.mean(axis=1)
     out = {
         "members_per_seed": run.pbt, "interval_chunks": run.pbt_interval,
+        "scored_by": (f"{run.pbt_eval_episodes} greedy episodes per member"
+                      if run.pbt_eval_episodes else "training episodes"),
         "searched": [dataclasses.asdict(sp) for sp in population.space],
         "exploits": len({row["chunk"] for row in population.rows}),
         "best_run_per_seed": best,
@@ -650,11 +660,11 @@ def selection_key(run: RunConfig, chunk: int):
     return jax.random.fold_in(jax.random.key(run.seed + SELECT_KEY_OFFSET), chunk)
 
 
-def selection_scorer(run: RunConfig, algo, env, env_params):
-    """`scorer(chunk, params) -> [S, 2]` for `jaxrl.best.BestPolicy`: the success rate and mean
-    return of `run.keep_best_episodes` greedy episodes per seed of policy params [S, ...], on
-    chunk `chunk`'s own keys (`selection_key`); the final evaluation's code path, compiled once
-    for every chunk."""
+def selection_scorer(run: RunConfig, algo, env, env_params, num_episodes: int | None = None):
+    """`scorer(chunk, params) -> [S, 2]` for `jaxrl.best.BestPolicy` (and PBT's ranking): the
+    success rate and mean return of `num_episodes` (default `run.keep_best_episodes`) greedy
+    episodes per seed of policy params [S, ...], on chunk `chunk`'s own keys
+    (`selection_key`); the final evaluation's code path, compiled once for every chunk."""
     import jax
 
     from jaxrl import episodes
@@ -662,7 +672,8 @@ def selection_scorer(run: RunConfig, algo, env, env_params):
 
     def scorer(chunk, params):
         result = jax.device_get(episodes.evaluate_params(
-            algo, env, env_params, params, selection_key(run, chunk), run.keep_best_episodes))
+            algo, env, env_params, params, selection_key(run, chunk),
+            num_episodes or run.keep_best_episodes))
         return episode_scores(episodes.success(env, result, env_params), result.returns)
 
     return scorer

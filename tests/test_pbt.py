@@ -188,3 +188,83 @@ def test_a_population_finds_what_the_same_grid_misses_and_its_schedule_replays(t
         want = [s for s in segments if s["from_chunk"] <= chunk][-1]["lr"]
         assert lrs_now == [pytest.approx(want, rel=1e-7)] * 2, (chunk, want)
     assert len(seen) == 21 and not math.isnan(replay["eval_return_per_seed"][0])
+
+
+def test_a_scorer_ranks_the_members_in_place_of_their_training_episodes():
+    # 4 members, 1 seed, an exploit every chunk. The training episodes rank member 0 first and
+    # member 3 last; the scorer (held-out greedy episodes) the other way round.
+    env, params = envs.make("CartPole-v1")
+    cfg = a2c.A2CConfig(num_envs=4)
+    algo = a2c.make(env, params, cfg)
+    states = loop.make_train(algo, 4, 1).init(jax.random.key(0))
+    space = pbt.search_space(cfg, fields=("lr",))
+    hp = {"lr": np.full(4, 7e-4, np.float32)}
+    calls = []
+
+    def scorer(chunk, st):
+        calls.append(chunk)
+        return np.array([1.0, 2.0, 3.0, 4.0]) + 10 * chunk
+
+    population = pbt.PBT(space, 4, 1, hp, interval=1, fraction=0.25, perturb=(0.8, 1.25),
+                         resample=0.0, seed=0, scorer=scorer)
+    training = {"return_sum": np.array([40.0, 30.0, 20.0, 10.0]), "episodes": np.ones(4)}
+    info = loop.ChunkInfo(index=0, num_chunks=2, env_steps=0, wall_time=0.0, metrics=training)
+    population(info, states)
+    rows = population.rows
+    assert [r["score"] for r in rows] == [1.0, 2.0, 3.0, 4.0]
+    assert [r["parent"] for r in rows] == [3, 1, 2, 3]  # the scorer's last copies its first
+    # the last chunk is scored too (no exploit), and the best member is the scorer's pick
+    last = loop.ChunkInfo(index=1, num_chunks=2, env_steps=0, wall_time=0.0, metrics=training,
+                          last=True)
+    population(last, states)
+    assert calls == [0, 1] and len(population.rows) == 4
+    assert population.best_runs() == [3]
+    # without a scorer, the same training episodes rank the other way
+    plain = pbt.PBT(space, 4, 1, hp, interval=1, fraction=0.25, perturb=(0.8, 1.25),
+                    resample=0.0, seed=0)
+    plain(info, states)
+    assert [r["parent"] for r in plain.rows] == [0, 1, 2, 0]
+
+
+def test_pbt_eval_episodes_scores_each_member_by_its_own_greedy_episodes(tmp_path):
+    # Each exploit's pbt.csv score is the mean return of 3 greedy episodes of that member's
+    # policy as the chunk left it (seen by a callback before the exploit), on the chunk's own
+    # selection keys: evaluated again here, they give the same numbers.
+    from jaxrl import episodes
+    from jaxrl.run import selection_key
+
+    run = RunConfig(algo="a2c", total_steps=6_144, chunk_updates=8, eval_episodes=2, pbt=4,
+                    pbt_interval=2, num_seeds=1, pbt_fields=("lr",), pbt_eval_episodes=3)
+    cfg = a2c.A2CConfig(num_envs=8, rollout_len=8)
+    seen = {}
+
+    def keep(info, states):
+        seen[info.index] = jax.device_get(jax.vmap(algo.policy_params)(states))
+
+    env, env_params = envs.make("CartPole-v1")
+    algo = a2c.make(env, env_params, cfg, total_steps=run.total_steps)
+    summary = train(run, cfg, out_dir=str(tmp_path), callbacks=[keep])
+    assert summary["compiles"] == 1
+    assert summary["pbt"]["scored_by"] == "3 greedy episodes per member"
+    import csv
+
+    rows = list(csv.DictReader(open(tmp_path / "pbt.csv")))
+    chunks = sorted({int(r["chunk"]) for r in rows})
+    assert chunks == [1, 3, 5, 7, 9]  # 12 chunks, an exploit after every second but the last
+    for chunk in chunks:
+        result = episodes.evaluate_params(algo, env, env_params, seen[chunk],
+                                          selection_key(run, chunk), 3)
+        expected = np.asarray(result.returns).mean(axis=1)
+        scores = [float(r["score"]) for r in rows if int(r["chunk"]) == chunk]
+        np.testing.assert_allclose(scores, expected, rtol=1e-6)
+    # greedy CartPole returns are whole numbers of steps: a mean of 3 is a multiple of 1/3
+    assert all(abs(3 * float(r["score"]) - round(3 * float(r["score"]))) < 1e-3 for r in rows)
+
+
+def test_pbt_eval_episodes_needs_a_population(capsys):
+    from jaxrl.train import main
+
+    assert main(["--pbt-eval-episodes", "4", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["jaxrl.train: error: --pbt-eval-episodes ranks the members of a --pbt "
+                   "population: give --pbt N too"]
