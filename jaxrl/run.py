@@ -641,8 +641,8 @@ def pbt_summary(run: RunConfig, population, initial_members, returns, out_dir, m
         schedule = out["best_member_schedule_per_seed"][0]
         with open(os.path.join(out_dir, pbt.SCHEDULE_FILE), "w") as f:
             json.dump({"run": best[0], "schedule": schedule}, f, indent=2)
-        replay = dataclasses.replace(run, pbt=0, out=None, pbt_schedule=os.path.join(
-            out_dir, pbt.SCHEDULE_FILE))
+        replay = dataclasses.replace(run, pbt=0, pbt_eval_episodes=0, out=None,
+                                     pbt_schedule=os.path.join(out_dir, pbt.SCHEDULE_FILE))
         with open(os.path.join(out_dir, "config.json")) as f:
             algo_config = json.load(f)["algo_config"]
         with open(os.path.join(out_dir, "pbt_best_config.json"), "w") as f:

@@ -259,6 +259,11 @@ def test_pbt_eval_episodes_scores_each_member_by_its_own_greedy_episodes(tmp_pat
         np.testing.assert_allclose(scores, expected, rtol=1e-6)
     # greedy CartPole returns are whole numbers of steps: a mean of 3 is a multiple of 1/3
     assert all(abs(3 * float(r["score"]) - round(3 * float(r["score"]))) < 1e-3 for r in rows)
+    # the config that replays the best member's schedule is a plain run: no population to rank
+    from jaxrl.flags import parse_args
+
+    replay, _, _ = parse_args(["--config", str(tmp_path / "pbt_best_config.json")])
+    assert (replay.pbt, replay.pbt_eval_episodes) == (0, 0) and replay.pbt_schedule
 
 
 def test_pbt_eval_episodes_needs_a_population(capsys):
