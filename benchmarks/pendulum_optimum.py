@@ -1,16 +1,24 @@
 """How often can *any* policy succeed on Pendulum-v1 (episode return >= -200)? A bound by dynamic
-programming, to read the 99% success target against.
+programming, to read the success targets against.
 
 Finite-horizon value iteration over gymnasium's exact dynamics (g = 10, m = l = 1, dt = 0.05,
 |u| <= 2, |thdot| <= 8, 200 steps, cost th^2 + 0.1 thdot^2 + 0.001 u^2) on a (theta, thdot)
 grid with bilinear interpolation, then the time-indexed greedy policy of that value function is
-rolled out on our `Pendulum-v1` from 1000 random starts (gymnasium's reset distribution:
+rolled out on our `Pendulum-v1` from random starts (gymnasium's reset distribution:
 theta ~ U(-pi, pi), thdot ~ U(-1, 1)). The rollout is a real episode, so its returns are
 achievable; the grid's own estimate of the optimum is printed beside them. The success rate of
 the rolled-out policy is a lower bound on the best achievable rate, the value function's is an
 estimate of it.
 
-    python benchmarks/pendulum_optimum.py --json $OUT/pendulum_optimum.json
+A rate over 1,000 random starts moves by about 1.4 points from one draw of starts to the next
+(67.7% to 74.0% over eight draws), more than the gap between a good policy and the optimum. So
+`--paired-seeds S` plays the DP policy on exactly the episodes a training run's final
+evaluation plays (`--num-seeds S --eval-episodes EPISODES --seed RUN_SEED`, from the same
+keys), and `--records FILE` divides each matching Pendulum record's per-seed success by the
+DP policy's on the same episodes:
+
+    python benchmarks/pendulum_optimum.py --paired-seeds 8 --episodes 1000 \
+        --records benchmarks/results/classic_control.json --json $OUT/pendulum_optimum.json
 """
 
 from __future__ import annotations
@@ -77,13 +85,13 @@ def value_iteration(n_th: int, n_w: int, n_u: int):
     return jnp.concatenate([vs[::-1], jnp.zeros((1, n_th, n_w))]), us
 
 
-def greedy_returns(v, us, n_episodes: int, seed: int):
-    """Returns of the greedy policy of v on our Pendulum-v1 from its own reset draws."""
+def greedy_returns(v, us, reset_keys):
+    """Returns of the greedy policy of v on our Pendulum-v1, one episode reset from each key
+    (and the grid's estimate of each start's optimal return)."""
     env, params = envs.make("Pendulum-v1")
     n_th, n_w = v.shape[1:]
 
-    def episode(key):
-        k0, key = jax.random.split(key)
+    def episode(k0):
         _, state = env.reset(k0, params)
         v0 = _interp(v[0], state.theta, state.theta_dot, n_th, n_w)
 
@@ -96,37 +104,101 @@ def greedy_returns(v, us, n_episodes: int, seed: int):
             _, state, r, *_ = env.step_env(k, state, u[None], params)
             return (state, key, total + r), None
 
-        (_, _, total), _ = jax.lax.scan(step, (state, key, 0.0), jnp.arange(HORIZON))
+        (_, _, total), _ = jax.lax.scan(step, (state, k0, 0.0), jnp.arange(HORIZON))
         return total, -v0
 
-    keys = jax.random.split(jax.random.key(seed), n_episodes)
-    return jax.jit(jax.vmap(episode))(keys)
+    return jax.jit(jax.vmap(episode))(reset_keys)
+
+
+def paired_reset_keys(num_seeds: int, num_episodes: int, run_seed: int):
+    """[seeds, episodes] reset keys of a run's final evaluation (`jaxrl.run.evaluation_key`)."""
+    from jaxrl import episodes
+    from jaxrl.run import evaluation_key
+
+    return jax.vmap(lambda k: episodes.reset_keys(k, num_episodes))(
+        episodes.seed_keys(evaluation_key(run_seed), num_seeds))
+
+
+def matching_records(path: str, num_seeds: int, num_episodes: int, run_seed: int) -> list[dict]:
+    """The Pendulum-v1 records of `path` whose final evaluation played the paired episodes."""
+    import json
+    import shlex
+
+    with open(path) as f:
+        recs = json.load(f)
+    out = []
+    for r in recs:
+        if r.get("env") != "Pendulum-v1" or r.get("kind") or r.get("success_per_seed") is None:
+            continue
+        words = shlex.split(r["command"])
+        seed = int(words[words.index("--seed") + 1]) if "--seed" in words else 0
+        if (r["seeds"], r["eval_episodes"], seed) == (num_seeds, num_episodes, run_seed) \
+                and not r.get("config") and not r.get("pbt"):
+            out.append(r)
+    return out
 
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--grid", default="512,321,41", help="theta, thdot and torque points")
-    p.add_argument("--episodes", type=int, default=1000)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--episodes", type=int, default=1000, help="episodes (per seed, when paired)")
+    p.add_argument("--seed", type=int, default=0, help="the draw of starts (unpaired)")
+    p.add_argument("--paired-seeds", type=int, default=0, metavar="S",
+                   help="play the episodes of a run's final evaluation with --num-seeds S "
+                        "(0: --episodes fresh starts drawn from --seed)")
+    p.add_argument("--run-seed", type=int, default=0, help="that run's --seed")
+    p.add_argument("--records", default=None, metavar="FILE",
+                   help="with --paired-seeds: compare the Pendulum-v1 records of FILE that "
+                        "evaluated on the same episodes, seed by seed")
     p.add_argument("--json", default=None)
     args = p.parse_args(argv)
     try:
         n_th, n_w, n_u = (int(x) for x in args.grid.split(","))
     except ValueError:
         p.error(f"--grid expects three integers, got {args.grid!r}")
+    if args.episodes < 1 or args.paired_seeds < 0:
+        p.error("--episodes must be >= 1 and --paired-seeds >= 0")
+    if args.records and not args.paired_seeds:
+        p.error("--records compares seed by seed: it needs --paired-seeds")
+    if args.records and not os.path.isfile(args.records):
+        p.error(f"--records: no such file {args.records!r}")
     t0 = time.perf_counter()
     v, us = jax.jit(value_iteration, static_argnums=(0, 1, 2))(n_th, n_w, n_u)
-    returns, estimate = (np.asarray(x) for x in greedy_returns(v, us, args.episodes, args.seed))
-    rate, est_rate = float(np.mean(returns >= -200)), float(np.mean(estimate >= -200))
+    seeds = max(1, args.paired_seeds)
+    keys = (paired_reset_keys(args.paired_seeds, args.episodes, args.run_seed)
+            if args.paired_seeds else
+            jax.random.split(jax.random.key(args.seed), args.episodes)[None])
+    returns, estimate = (np.asarray(x).reshape(seeds, args.episodes) for x in
+                         greedy_returns(v, us, keys.reshape(-1)))
+    per_seed = (returns >= -200).mean(axis=1)
+    rate, est_rate = float(np.median(per_seed)), float(np.mean(estimate >= -200))
+    where = (f"the final-evaluation episodes of {seeds} seeds (run seed {args.run_seed})"
+             if args.paired_seeds else f"{args.episodes} starts drawn from seed {args.seed}")
     print(f"grid {n_th}x{n_w}, {n_u} torques, {time.perf_counter() - t0:.0f} s: greedy DP policy "
-          f"over {args.episodes} episodes: mean return {returns.mean():.1f}, worst "
-          f"{returns.min():.1f}, success (>= -200) {rate:.1%}; the grid's optimum estimate "
-          f"{estimate.mean():.1f}, success {est_rate:.1%}")
+          f"on {where}: mean return {returns.mean():.1f}, worst {returns.min():.1f}, success "
+          f"(>= -200) {rate:.1%}" + (f" median [{per_seed.min():.1%}, {per_seed.max():.1%}]"
+                                     if args.paired_seeds else "")
+          + f"; the grid's optimum estimate {estimate.mean():.1f}, success {est_rate:.1%}")
     results = {"date": time.strftime("%Y-%m-%d"), "grid": [n_th, n_w, n_u],
-               "episodes": args.episodes, "return_mean": float(returns.mean()),
+               "episodes": args.episodes, "paired_seeds": args.paired_seeds,
+               "run_seed": args.run_seed, "return_mean": float(returns.mean()),
                "return_min": float(returns.min()), "success_rate": rate,
+               "success_per_seed": [round(float(x), 4) for x in per_seed],
                "estimate_mean": float(estimate.mean()), "estimate_success_rate": est_rate,
                "returns_quantiles": np.quantile(returns, [0, .01, .05, .5]).tolist()}
+    if args.records:
+        results["records"] = []
+        for r in matching_records(args.records, seeds, args.episodes, args.run_seed):
+            ratio = np.asarray(r["success_per_seed"]) / np.maximum(per_seed, 1e-9)
+            row = {"algo": r["algo"], "device": r["device"], "date": r["date"],
+                   "wall_seconds": r["wall_seconds"],
+                   "success_median": float(np.median(r["success_per_seed"])),
+                   "ratio_per_seed": [round(float(x), 4) for x in ratio],
+                   "ratio_median": float(np.median(ratio))}
+            results["records"].append(row)
+            print(f"  {r['algo']:5s} {r['device']:12s} {r['date']} {r['wall_seconds']:7.1f} s: "
+                  f"success {row['success_median']:.1%}, of the DP policy's on the same "
+                  f"episodes {row['ratio_median']:.1%} [{ratio.min():.1%}, {ratio.max():.1%}]")
     write_json(args.json, results)
     return results
 

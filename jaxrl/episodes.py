@@ -80,13 +80,22 @@ def run_episodes(env: Env, env_params: EnvParams, act, policy_params, key, num_e
     return _run_episodes(env, env_params, act, policy_params, key, num_episodes, greedy, max_steps)
 
 
+def reset_keys(key, num_episodes: int):
+    """The keys `run_episodes(..., key, num_episodes)` resets its episodes with, one per episode:
+    a reference policy (`benchmarks/pendulum_optimum.py`) plays the same episodes from them."""
+    return jax.random.split(jax.random.split(key)[0], num_episodes)
+
+
+def seed_keys(key, num_seeds: int):
+    """The key of each seed's episodes in `evaluate_params(..., key)` (its `run_episodes` key)."""
+    return jax.random.split(key, num_seeds)
+
+
 @functools.partial(jax.jit, static_argnums=(0, 2, 5, 6, 7))
 def _run_episodes(env, env_params, act, policy_params, key, num_episodes, greedy, max_steps):
     env = ClipAction(env)
-    k_reset, k_run = jax.random.split(key)
-    obs, state = jax.vmap(env.reset, in_axes=(0, None))(
-        jax.random.split(k_reset, num_episodes), env_params
-    )
+    k_run = jax.random.split(key)[1]
+    obs, state = jax.vmap(env.reset, in_axes=(0, None))(reset_keys(key, num_episodes), env_params)
 
     keys = jax.random.split(k_run, max_steps)
 
@@ -168,7 +177,7 @@ def evaluate_params(algo, env, env_params, params, key, num_episodes: int = 32, 
     """Greedy episodes for every seed of batched policy params [S, ...] (`algo.policy_params`
     vmapped over seeds): EpisodeResult [S, episodes]."""
     num_seeds = jax.tree.leaves(params)[0].shape[0]
-    keys = jax.random.split(key, num_seeds)
+    keys = seed_keys(key, num_seeds)
     max_steps = int(env_params.max_steps_in_episode)
     return jax.vmap(
         lambda p, k: _run_episodes(

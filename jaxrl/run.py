@@ -27,6 +27,14 @@ EVAL_KEY_OFFSET = 1_000_003
 SELECT_KEY_OFFSET = 2_000_003
 
 
+def evaluation_key(seed: int):
+    """The key of a run's final evaluation (`--seed seed`): its seeds' episodes are
+    `episodes.seed_keys(evaluation_key(seed), num_seeds)`."""
+    import jax
+
+    return jax.random.key(seed + EVAL_KEY_OFFSET)
+
+
 def resolved_config(run: RunConfig, algo_cfg) -> dict:
     d = dataclasses.asdict(run)
     d["algo_config"] = dataclasses.asdict(algo_cfg)
@@ -548,7 +556,7 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
         raise Interrupted(last_chunk + 1, num_chunks, out_dir, stopper.signum)
     steps_per_seed = (start_chunk + chunks_run) * trainer.steps_per_chunk
 
-    eval_key = jax.random.key(run.seed + EVAL_KEY_OFFSET)
+    eval_key = evaluation_key(run.seed)
     result = evaluate_states(run, algo, env, env_params, states, eval_key)
     result = jax.tree.map(sharding.to_host, result)  # gathered over processes
     returns = np.asarray(result.returns)  # [seeds, episodes]

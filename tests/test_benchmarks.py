@@ -185,6 +185,58 @@ def test_pendulum_optimum_quick():
     assert 0.5 < out["success_rate"] < 0.95, out
 
 
+def test_pendulum_optimum_plays_the_episodes_a_runs_final_evaluation_plays(tmp_path):
+    """--paired-seeds draws the starts of a run's final evaluation: a zero-torque policy scores
+    the same returns, seed by seed, through the evaluation (`evaluate_params` on the run's
+    evaluation key) and from the paired reset keys; --records compares a matching record."""
+    import json
+    import types
+
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+    import pendulum_optimum
+
+    import envs
+    from jaxrl import episodes
+    from jaxrl.run import evaluation_key
+
+    env, params = envs.make("Pendulum-v1")
+    zero = types.SimpleNamespace(act=lambda p, obs, key, greedy: jnp.zeros((1,)))
+    seeds, n, run_seed = 3, 4, 5
+    evaluated = episodes.evaluate_params(zero, env, params, {"w": jnp.zeros((seeds, 1))},
+                                         evaluation_key(run_seed), n).returns
+
+    def played(k):
+        _, state = env.reset(k, params)
+
+        def step(carry, _):
+            state, total = carry
+            _, state, r, *_ = env.step_env(k, state, jnp.zeros((1,)), params)
+            return (state, total + r), None
+
+        return jax.lax.scan(step, (state, 0.0), None, length=200)[0][1]
+
+    keys = pendulum_optimum.paired_reset_keys(seeds, n, run_seed)
+    mine = jax.vmap(jax.vmap(played))(keys)
+    np.testing.assert_allclose(np.asarray(mine), np.asarray(evaluated), rtol=1e-5)
+    assert len(set(np.asarray(evaluated).ravel().round(3))) == seeds * n  # distinct episodes
+
+    rec = {"algo": "sac", "env": "Pendulum-v1", "device": "cpu", "date": "2026-12-24",
+           "command": f"python benchmarks/classic_control.py --seed {run_seed}", "seeds": seeds,
+           "eval_episodes": n, "wall_seconds": 1.0, "success_per_seed": [0.5, 0.5, 0.5]}
+    other = dict(rec, command="python benchmarks/classic_control.py")  # run seed 0: not paired
+    path = tmp_path / "cc.json"
+    path.write_text(json.dumps([rec, other]))
+    out = pendulum_optimum.main(["--grid", "64,41,11", "--episodes", str(n), "--paired-seeds",
+                                 str(seeds), "--run-seed", str(run_seed), "--records", str(path)])
+    (row,) = out["records"]
+    dp = np.asarray(out["success_per_seed"])
+    expected = 0.5 / np.maximum(dp, 1e-9)
+    np.testing.assert_allclose(row["ratio_per_seed"], expected.round(4), rtol=1e-6)
+    assert row["ratio_median"] == float(np.median(expected))
+
+
 def test_atari_quick(tmp_path):
     import pytest
 
