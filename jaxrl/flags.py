@@ -42,8 +42,9 @@ RUN_FLAGS = {
     "keep_checkpoints": (int, "how many of the newest checkpoints to keep"),
     "devices": (str, "'all' or N: shard the seeds (or one seed's envs) over that many devices "
                      "with jax.sharding"),
-    "time_limit": (float, "stop after the chunk that ends past this many seconds of "
-                          "wall-clock, compile included, then evaluate (0: no limit)"),
+    "time_limit": (float, "stop after the last chunk expected to end within this many "
+                          "seconds of wall-clock, compile included, then evaluate (0: no "
+                          "limit); checked between chunks (see --chunk-updates)"),
     "keep_best_episodes": (int, "with N > 0, --keep-best scores each chunk's policy by N "
                                 "greedy episodes of its own (keys of their own per chunk, never "
                                 "the final evaluation's) instead of the chunk's training "

@@ -128,6 +128,24 @@ class Progress:
             self.bar.close()
 
 
+class ChunkLengthNote:
+    """Says once, on stderr, when a chunk is long for the run's `--time-limit` (which is checked
+    between chunks), and which `--chunk-updates` would make chunks of about a 20th of it."""
+
+    def __init__(self, time_limit: float, updates_per_chunk: int, quiet: bool = False):
+        self.time_limit, self.updates, self.said = time_limit, updates_per_chunk, quiet
+
+    def __call__(self, info, states=None):
+        if self.said or not self.time_limit or info.seconds <= max(5.0, self.time_limit / 10):
+            return
+        self.said = True
+        target = max(1.0, self.time_limit / 20)
+        fewer = max(1, int(self.updates * target / info.seconds))
+        print(f"jaxrl: a chunk of {self.updates} updates took {info.seconds:.0f} s, and "
+              f"--time-limit {self.time_limit:g} is checked between chunks: --chunk-updates "
+              f"{fewer} would make a chunk about {target:.0f} s", file=sys.stderr)
+
+
 class TrainingSuccess:
     """Host side, first among the chunk callbacks: the training-time success report per seed.
 

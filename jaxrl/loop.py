@@ -190,6 +190,7 @@ class ChunkInfo:
     wall_time: float  # seconds since the run began (compile included)
     metrics: dict  # {name: np.ndarray [num_seeds]}
     last: bool = False  # the run stops after this chunk (its end, or the time limit)
+    seconds: float = 0.0  # since the previous chunk's end (its callbacks included): this one's
 
 
 def run(
@@ -205,9 +206,10 @@ def run(
 ):
     """Call `trainer.chunk` `num_chunks - start_chunk` times; callbacks see each chunk's metrics.
 
-    With `time_limit` (seconds since `start_time`), stop after the first chunk that ends past
-    it; with `stop`, after the first chunk at whose end `stop()` is true (a signal asked the run
-    to stop). That chunk's `ChunkInfo.last` is True, as the final chunk's always is.
+    With `time_limit` (seconds since `start_time`), stop after the last chunk expected to end
+    within it: after a chunk that ends past it, or whose successor, as long as this chunk took,
+    would (a chunk once begun runs to its end); with `stop`, after the first chunk at whose end
+    `stop()` is true (a signal asked the run to stop). That chunk's `ChunkInfo.last` is True, as the final chunk's always is.
     Returns (final states, list of ChunkInfo). A callback may raise to stop the run.
     `transforms`, after the callbacks: `(info, states) -> states`, the states the next chunk
     starts from (population-based training's exploit, a hyper-parameter schedule, the
@@ -215,18 +217,21 @@ def run(
     """
     t0 = time.perf_counter() if start_time is None else start_time
     history = []
+    previous = time.perf_counter() - t0
     for i in range(start_chunk, num_chunks):
         states, metrics = trainer.chunk(states)
         metrics = finish_metrics(jax.tree.map(to_host, metrics))
         wall = time.perf_counter() - t0
+        seconds, previous = wall - previous, wall
         info = ChunkInfo(
             index=i,
             num_chunks=num_chunks,
             env_steps=(i + 1) * trainer.steps_per_chunk,
             wall_time=wall,
             metrics=metrics,
-            last=i == num_chunks - 1 or bool(time_limit and wall >= time_limit)
+            last=i == num_chunks - 1 or bool(time_limit and wall + seconds > time_limit)
             or bool(stop and stop()),
+            seconds=seconds,
         )
         history.append(info)
         for cb in callbacks:

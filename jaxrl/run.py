@@ -392,6 +392,7 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
     from jaxrl import checkpoint, loop, plots, sharding
     from jaxrl import episodes
     from jaxrl.logging import (
+        ChunkLengthNote,
         CSVLogger,
         Progress,
         TensorBoardLogger,
@@ -523,6 +524,7 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
         callbacks.append(best)
     progress = Progress(steps_per_seed, num_runs, quiet, desc=f"{run.algo} {run.env}")
     callbacks.append(progress)
+    callbacks.append(ChunkLengthNote(run.time_limit, updates_per_chunk, quiet))
     tb = TensorBoardLogger(os.path.join(out_dir, "tensorboard")) \
         if tensorboard and out_dir and main_process else None
     if tb:

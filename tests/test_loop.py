@@ -235,3 +235,42 @@ def test_training_success_counts_the_first_hundred_episodes_across_chunks_and_re
     c = chunk(3, [1])
     off(c)
     assert set(c.metrics) == {"episodes"}
+
+
+class _ClockTrainer:
+    """A trainer whose every chunk takes `seconds` on a fake clock (no program runs)."""
+
+    def __init__(self, clock, seconds):
+        self.clock, self.seconds, self.steps_per_chunk = clock, seconds, 5
+
+    def chunk(self, states):
+        self.clock[0] += self.seconds
+        return states + 1, {}
+
+
+def test_the_time_limit_stops_before_a_chunk_that_would_end_past_it(monkeypatch, capsys):
+    """Chunks of 10 s under --time-limit 35 stop after the third (ending at 30 s: a fourth would
+    end at 40), under 40 after the fourth; each ChunkInfo says how long its chunk took. A chunk
+    long for the limit is said once on stderr with the --chunk-updates that would fit."""
+    from jaxrl.logging import ChunkLengthNote
+
+    clock = [0.0]
+    monkeypatch.setattr(loop.time, "perf_counter", lambda: clock[0])
+    for limit, chunks in ((35.0, 3), (40.0, 4), (1e-3, 1), (None, 10)):
+        clock[0] = 0.0
+        states, history = loop.run(_ClockTrainer(clock, 10.0), 0, 10, start_time=0.0,
+                                   time_limit=limit)
+        assert states == chunks and len(history) == chunks and history[-1].last, limit
+        assert [h.seconds for h in history] == [10.0] * chunks
+        assert history[-1].wall_time == 10.0 * chunks
+
+    clock[0] = 0.0
+    note = ChunkLengthNote(35.0, 40)
+    loop.run(_ClockTrainer(clock, 10.0), 0, 10, [note], start_time=0.0, time_limit=35.0)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["jaxrl: a chunk of 40 updates took 10 s, and --time-limit 35 is checked "
+                   "between chunks: --chunk-updates 7 would make a chunk about 2 s"]
+    clock[0] = 0.0  # a chunk short for the limit (or no limit) says nothing
+    loop.run(_ClockTrainer(clock, 1.0), 0, 10, [ChunkLengthNote(100.0, 40),
+                                                 ChunkLengthNote(0.0, 40)], start_time=0.0)
+    assert capsys.readouterr().err == ""
