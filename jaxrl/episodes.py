@@ -196,20 +196,23 @@ def episode_recorder(env, env_params, act, policy_params, renderer, max_frames: 
     import numpy as np
 
     env = ClipAction(env)
-    reset = jax.jit(lambda k: env.reset(k, env_params))
-    step = jax.jit(lambda k, s, a: env.step_no_reset(k, s, a, env_params))
-    policy = jax.jit(lambda o, k: act(policy_params, o, k, True))
+    # The env's and the policy's params are arguments, not constants of the programs: an env
+    # recorded under other params (a shorter episode limit) reuses them, and so does a later
+    # recorder of the same env (the compile cache keys on the program).
+    reset = jax.jit(env.reset)
+    step = jax.jit(env.step_no_reset)
+    policy = jax.jit(lambda p, o, k: act(p, o, k, True))
 
     def record(key):
         k_reset, key = jax.random.split(key)
-        obs, state = reset(k_reset)
+        obs, state = reset(k_reset, env_params)
         frames, total, t, terminated, truncated = [], 0.0, 0, False, False
         while not (terminated or truncated):
             key, k_act, k_env = jax.random.split(key, 3)
-            action = policy(obs, k_act)
+            action = policy(policy_params, obs, k_act)
             if len(frames) < max_frames:
                 frames.append(renderer(state, action))
-            obs, state, reward, terminated, truncated, _ = step(k_env, state, action)
+            obs, state, reward, terminated, truncated, _ = step(k_env, state, action, env_params)
             total, t = total + float(reward), t + 1
             terminated, truncated = bool(terminated), bool(truncated)
         if len(frames) < max_frames:
