@@ -8,6 +8,9 @@ over all cores). A peer that is not installed is skipped with a note.
 
     python benchmarks/env_throughput.py --json results.json     # 2^8 .. 2^20 envs
     python benchmarks/env_throughput.py --quick                  # seconds on a CPU
+
+Each size measured against gymnax becomes a throughput record (`--results`, default
+benchmarks/results/env_throughput.json), appended after each env's sizes.
 """
 
 from __future__ import annotations
@@ -20,6 +23,8 @@ import time
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from common import plot_throughput, stub_seaborn, write_json  # noqa: E402
+
+import records  # noqa: E402
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
@@ -144,6 +149,29 @@ def bench_gymnasium(env_id, num_steps, vector_envs=0):
     return {"steps_per_s": num_steps / (time.perf_counter() - t0)}
 
 
+def gymnax_name() -> str:
+    """"gymnax 1.0.1": the peer's name and version (for its records)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return f"gymnax {version('gymnax')}"
+    except PackageNotFoundError:  # imported from a folder on the path, not installed
+        import gymnax
+
+        return f"gymnax {getattr(gymnax, '__version__', '')}".strip()
+
+
+def env_records(rows: list[dict], command: str, note: str | None = None,
+                peer: str | None = None) -> list[dict]:
+    """A throughput record for each row measured against gymnax (`peer`: its name)."""
+    rows = [r for r in rows if r["gymnax"]]
+    peer = peer or (gymnax_name() if rows else "")
+    return [records.throughput_record(
+        f"raw env steps/s, {r['num_envs']:,} envs, random actions, auto-reset", r["env"],
+        "jaxrl", peer, r["ours"]["steps_per_s"], r["gymnax"]["steps_per_s"], "steps/s",
+        command, note) for r in rows]
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--envs", default=",".join(CLASSIC))
@@ -155,10 +183,19 @@ def main(argv=None):
     p.add_argument("--gym-steps", type=int, default=20000, help="gymnasium steps per measurement")
     p.add_argument("--json", default=None)
     p.add_argument("--plot", default=None, help="write steps/s against batch size as this PNG")
+    p.add_argument("--results", default=None,
+                   help="append a throughput record per size measured against gymnax to this "
+                        "JSON list (default: benchmarks/results/env_throughput.json; none with "
+                        "--quick; '' for none)")
+    p.add_argument("--note", default=None, help="one sentence for the records")
     p.add_argument("--quick", action="store_true")
     args = p.parse_args(argv)
     if args.quick:
         args.min_log2, args.max_log2, args.steps, args.gym_steps = 4, 6, 50, 500
+    if args.results is None:
+        args.results = "" if args.quick else records.default_path(__file__)
+    command = records.command_line(None if argv is None else ["benchmarks/env_throughput.py",
+                                                              *argv])
     device = jax.devices()[0].device_kind
     cores = os.cpu_count() or 1
     print(f"device: {device}; batch sizes 2^{args.min_log2}..2^{args.max_log2}, "
@@ -182,6 +219,9 @@ def main(argv=None):
                   f"{(ratio if ratio else float('nan')):>8.2f}{ours['compile_s']:>10.2f}",
                   flush=True)
             write_json(args.json, results)  # after every row: a run cut short keeps its rows
+        if args.results:
+            records.append(args.results, env_records(
+                [r for r in results["rows"] if r["env"] == env_id], command, args.note))
         if gym1:
             best = max(r["ours"]["steps_per_s"] for r in results["rows"] if r["env"] == env_id)
             print(f"{env_id:<26} gymnasium CPU: single {gym1['steps_per_s']:.3g}/s"

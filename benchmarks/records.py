@@ -139,6 +139,20 @@ def training_records(summary: dict, run, command: str, sampled_return_per_seed=N
     return records
 
 
+def throughput_record(what: str, env: str, ours: str, peer: str, ours_value: float,
+                      peer_value: float, unit: str, command: str, note: str | None = None) -> dict:
+    """A throughput record: `ours` against `peer` measured in the same command on this device
+    (ratio = ours_value / peer_value: higher is better for ours)."""
+    r = {"kind": "throughput", "what": what, "env": env, "device": device_name(),
+         "date": datetime.date.today().isoformat(), "commit": commit(), "command": command,
+         "ours": ours, "peer": peer, "peer_value": float(f"{peer_value:.4g}"),
+         "ours_value": float(f"{ours_value:.4g}"), "unit": unit,
+         "ratio": round(ours_value / peer_value, 3)}
+    if note:
+        r["note"] = note
+    return r
+
+
 def problems(record: dict) -> list[str]:
     """What is wrong with a record against the schema above ([] if nothing)."""
     if record.get("kind") == "throughput":

@@ -237,6 +237,30 @@ def test_pendulum_optimum_plays_the_episodes_a_runs_final_evaluation_plays(tmp_p
     assert row["ratio_median"] == float(np.median(expected))
 
 
+def test_env_throughput_writes_a_record_per_size_measured_against_gymnax(tmp_path):
+    """Each size with a gymnax figure becomes a throughput record (ratio ours / gymnax) that
+    the schema accepts and the results page renders; a size without one (gymnax missing) none."""
+    import env_throughput
+    import records
+    import report
+
+    rows = [{"env": "Acrobot-v1", "num_envs": 256, "ours": {"steps_per_s": 3.0e6},
+             "gymnax": {"steps_per_s": 2.0e6}},
+            {"env": "Acrobot-v1", "num_envs": 512, "ours": {"steps_per_s": 4.0e6},
+             "gymnax": None}]
+    (rec,) = env_throughput.env_records(rows, "python benchmarks/env_throughput.py", "a note",
+                                        peer="gymnax 1.0.1")
+    assert records.problems(rec) == [] and rec["kind"] == "throughput"
+    assert (rec["ratio"], rec["ours_value"], rec["peer_value"]) == (1.5, 3.0e6, 2.0e6)
+    assert "256 envs" in rec["what"] and rec["peer"] == "gymnax 1.0.1" and rec["note"] == "a note"
+    assert env_throughput.env_records(rows[1:], "cmd") == []
+    path = tmp_path / "env_throughput.json"
+    records.append(str(path), [rec])
+    page = report.render(records.load_all(str(tmp_path)))
+    assert "| raw env steps/s, 256 envs, random actions, auto-reset | Acrobot-v1 |" in page
+    assert "**1.50x**" in page
+
+
 def test_atari_quick(tmp_path):
     import pytest
 
