@@ -108,13 +108,23 @@ def _slug(rows: list[dict]) -> str:
 
 
 def throughput_table(rows: list[dict]) -> list[str]:
-    lines = ["| what | env | ours | peer | ratio | device | date | command |",
+    lines = ["| what | env | ours | peer | ratio | device | date | |",
              "|---|---|---|---|---|---|---|---|"]
+    commands = []
     for r in rows:
+        if r["command"] not in commands:
+            commands.append(r["command"])
+        ref = commands.index(r["command"]) + 1
         lines.append(f"| {r['what']} | {r['env']} | {r['ours_value']:.3g} {r['unit']} | "
                      f"{r['peer']}: {r['peer_value']:.3g} | **{r['ratio']:.2f}x** | "
-                     f"{r['device']} | {r['date']} | `{r['command']}` |")
-    return lines + [""]
+                     f"{r['device']} | {r['date']} | [{ref}](#cmd-throughput-{ref}) |")
+    lines.append("")
+    for i, command in enumerate(commands, 1):
+        lines += [f"<a id=\"cmd-throughput-{i}\"></a>{i}. `{command}`", ""]
+    notes = [r for r in rows if r.get("note")]
+    lines += [f"- {r['what']}, {r['env']} ({r['device']}, {r['date']}): {r['note']}"
+              for r in notes] + ([""] if notes else [])
+    return lines
 
 
 def render(all_records: list[tuple[str, dict]]) -> str:
