@@ -173,11 +173,16 @@ def evaluate_seeds(algo, env, env_params, states, key, num_episodes: int = 32, g
                            num_episodes, greedy)
 
 
-def evaluate_params(algo, env, env_params, params, key, num_episodes: int = 32, greedy=True):
+def evaluate_params(algo, env, env_params, params, key, num_episodes: int = 32, greedy=True,
+                    populations: int | None = None):
     """Greedy episodes for every seed of batched policy params [S, ...] (`algo.policy_params`
-    vmapped over seeds): EpisodeResult [S, episodes]."""
+    vmapped over seeds): EpisodeResult [S, episodes]. Each seed plays episodes of its own;
+    with `populations` P, run r plays the episodes of key r % P instead, so that the members
+    of one population (run r is member r // P of population r % P, as in `jaxrl.pbt`) are
+    compared on the same episodes, and populations on independent ones."""
     num_seeds = jax.tree.leaves(params)[0].shape[0]
-    keys = seed_keys(key, num_seeds)
+    keys = seed_keys(key, num_seeds) if populations is None else \
+        seed_keys(key, populations)[np.arange(num_seeds) % populations]
     max_steps = int(env_params.max_steps_in_episode)
     return jax.vmap(
         lambda p, k: _run_episodes(

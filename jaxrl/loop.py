@@ -209,7 +209,8 @@ def run(
     With `time_limit` (seconds since `start_time`), stop after the last chunk expected to end
     within it: after a chunk that ends past it, or whose successor, as long as this chunk took,
     would (a chunk once begun runs to its end); with `stop`, after the first chunk at whose end
-    `stop()` is true (a signal asked the run to stop). That chunk's `ChunkInfo.last` is True, as the final chunk's always is.
+    `stop()` is true (a signal asked the run to stop). That chunk's `ChunkInfo.last` is True,
+    as the final chunk's always is.
     Returns (final states, list of ChunkInfo). A callback may raise to stop the run.
     `transforms`, after the callbacks: `(info, states) -> states`, the states the next chunk
     starts from (population-based training's exploit, a hyper-parameter schedule, the

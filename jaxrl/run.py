@@ -432,7 +432,8 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
 
         scorer = None
         if run.pbt_eval_episodes:
-            member_scorer = selection_scorer(run, algo, env, env_params, run.pbt_eval_episodes)
+            member_scorer = selection_scorer(run, algo, env, env_params, run.pbt_eval_episodes,
+                                             populations=run.num_seeds)
 
             def scorer(chunk, states):  # every member's mean greedy return
                 params = jax.tree.map(sharding.to_host, jax.vmap(algo.policy_params)(states))
@@ -670,11 +671,13 @@ def selection_key(run: RunConfig, chunk: int):
     return jax.random.fold_in(jax.random.key(run.seed + SELECT_KEY_OFFSET), chunk)
 
 
-def selection_scorer(run: RunConfig, algo, env, env_params, num_episodes: int | None = None):
+def selection_scorer(run: RunConfig, algo, env, env_params, num_episodes: int | None = None,
+                     populations: int | None = None):
     """`scorer(chunk, params) -> [S, 2]` for `jaxrl.best.BestPolicy` (and PBT's ranking): the
     success rate and mean return of `num_episodes` (default `run.keep_best_episodes`) greedy
     episodes per seed of policy params [S, ...], on chunk `chunk`'s own keys
-    (`selection_key`); the final evaluation's code path, compiled once for every chunk."""
+    (`selection_key`); the final evaluation's code path, compiled once for every chunk. With
+    `populations` (PBT), a population's members play the same episodes (`evaluate_params`)."""
     import jax
 
     from jaxrl import episodes
@@ -683,7 +686,7 @@ def selection_scorer(run: RunConfig, algo, env, env_params, num_episodes: int | 
     def scorer(chunk, params):
         result = jax.device_get(episodes.evaluate_params(
             algo, env, env_params, params, selection_key(run, chunk),
-            num_episodes or run.keep_best_episodes))
+            num_episodes or run.keep_best_episodes, populations=populations))
         return episode_scores(episodes.success(env, result, env_params), result.returns)
 
     return scorer

@@ -253,7 +253,7 @@ def test_pbt_eval_episodes_scores_each_member_by_its_own_greedy_episodes(tmp_pat
     assert chunks == [1, 3, 5, 7, 9]  # 12 chunks, an exploit after every second but the last
     for chunk in chunks:
         result = episodes.evaluate_params(algo, env, env_params, seen[chunk],
-                                          selection_key(run, chunk), 3)
+                                          selection_key(run, chunk), 3, populations=1)
         expected = np.asarray(result.returns).mean(axis=1)
         scores = [float(r["score"]) for r in rows if int(r["chunk"]) == chunk]
         np.testing.assert_allclose(scores, expected, rtol=1e-6)
@@ -264,6 +264,31 @@ def test_pbt_eval_episodes_scores_each_member_by_its_own_greedy_episodes(tmp_pat
 
     replay, _, _ = parse_args(["--config", str(tmp_path / "pbt_best_config.json")])
     assert (replay.pbt, replay.pbt_eval_episodes) == (0, 0) and replay.pbt_schedule
+
+
+def test_a_populations_members_are_scored_on_the_same_episodes():
+    """With populations P, run r plays population r % P's episodes: one policy scores the same
+    in every member of a population and differently across populations, each population's
+    episodes being the plain evaluation's episodes of that seed."""
+    import types
+
+    import jax.numpy as jnp
+
+    from jaxrl import episodes
+
+    env, params = envs.make("Pendulum-v1")
+    zero = types.SimpleNamespace(act=lambda p, obs, key, greedy: jnp.zeros((1,)))
+    runs = {"w": jnp.zeros((6, 1))}  # 3 members x 2 populations
+    key = jax.random.key(7)
+    common = np.asarray(episodes.evaluate_params(zero, env, params, runs, key, 3,
+                                                 populations=2).returns)
+    plain = np.asarray(episodes.evaluate_params(zero, env, params, {"w": jnp.zeros((2, 1))},
+                                                key, 3).returns)
+    for r in range(6):
+        np.testing.assert_array_equal(common[r], plain[r % 2])
+    assert not np.allclose(common[0], common[1])
+    own = np.asarray(episodes.evaluate_params(zero, env, params, runs, key, 3).returns)
+    assert not np.allclose(own[0], own[2])  # without populations each run has its own
 
 
 def test_pbt_eval_episodes_needs_a_population(capsys):
