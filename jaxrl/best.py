@@ -103,20 +103,20 @@ class BestPolicy:
 
     def __call__(self, info, states):
         from jaxrl import checkpoint
-        from jaxrl.sharding import to_host
+        from jaxrl.sharding import policy_params_on_host
 
         now = None
         if self.scorer is None:
             score = chunk_scores(info.metrics, self.has_rule)
         else:
-            now = jax.tree.map(to_host, jax.vmap(self.algo.policy_params)(states))
+            now = policy_params_on_host(self.algo, states)
             score = np.asarray(self.scorer(info.index, now), np.float64)
         better = beats(score, self.scores)
         if not better.any():
             return
         # Every process gathers (a collective under jax.distributed); process 0 writes.
         if now is None:
-            now = jax.tree.map(to_host, jax.vmap(self.algo.policy_params)(states))
+            now = policy_params_on_host(self.algo, states)
         self.params = jax.tree.map(np.array, now) if self.params is None \
             else per_seed_where(better, now, self.params)
         self.scores = np.where(better[:, None], score, self.scores)

@@ -436,7 +436,7 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
                                              populations=run.num_seeds)
 
             def scorer(chunk, states):  # every member's mean greedy return
-                params = jax.tree.map(sharding.to_host, jax.vmap(algo.policy_params)(states))
+                params = sharding.policy_params_on_host(algo, states)
                 return member_scorer(chunk, params)[:, 1]
         population = pbt.PBT(s.pbt_space, run.pbt, run.num_seeds, hp, run.pbt_interval,
                              run.pbt_fraction, run.pbt_perturb, run.pbt_resample, run.seed,
@@ -701,7 +701,7 @@ def best_policy_summary(run: RunConfig, algo, env, env_params, states, best, key
     from jaxrl import sharding
     from jaxrl.best import or_final
 
-    final = jax.tree.map(sharding.to_host, jax.vmap(algo.policy_params)(states))
+    final = sharding.policy_params_on_host(algo, states)
     params = or_final(best.params, best.chunks, final)
     result = jax.tree.map(sharding.to_host,
                           evaluate_policy(run, algo, env, env_params, params, key))

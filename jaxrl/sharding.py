@@ -134,3 +134,9 @@ def to_host(x):
 
         return np.asarray(multihost_utils.process_allgather(x, tiled=True))
     return np.asarray(x)
+
+
+def policy_params_on_host(algo, states):
+    """Every run's policy params (`algo.policy_params` of the batched states [S, ...]) as host
+    numpy arrays on every process: what evaluation, --keep-best and PBT's scorer read."""
+    return jax.tree.map(to_host, jax.vmap(algo.policy_params)(states))
