@@ -167,7 +167,8 @@ def main(argv=None):
     seeds = max(1, args.paired_seeds)
     keys = (paired_reset_keys(args.paired_seeds, args.episodes, args.run_seed)
             if args.paired_seeds else
-            jax.random.split(jax.random.key(args.seed), args.episodes)[None])
+            jax.vmap(lambda k: jax.random.split(k)[0])(  # each draw's reset key, as before
+                jax.random.split(jax.random.key(args.seed), args.episodes))[None])
     returns, estimate = (np.asarray(x).reshape(seeds, args.episodes) for x in
                          greedy_returns(v, us, keys.reshape(-1)))
     per_seed = (returns >= -200).mean(axis=1)
