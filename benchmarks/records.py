@@ -26,7 +26,9 @@ any of `OPTIONAL`:
                               results journal, whose per-seed figures it quotes as printed
     learning_curve            (optional) a PNG beside the records, path from the repository root
     pbt                       (optional) a population-based training result: {members_per_seed,
-                              interval_chunks}; return_per_seed is then each seed's best member
+                              interval_chunks, exploits (how many times the population copied
+                              and perturbed its members: 0 is the best of independently trained
+                              members, no search)}; return_per_seed is then each seed's best member
                               (picked by its training episodes), not independent seeds of one
                               config
 
@@ -114,7 +116,8 @@ def training_records(summary: dict, run, command: str, sampled_return_per_seed=N
                   "success_per_seed": None if success is None
                   else _round([success[r] for r in best], 4),
                   "pbt": {"members_per_seed": pbt["members_per_seed"],
-                          "interval_chunks": pbt["interval_chunks"]},
+                          "interval_chunks": pbt["interval_chunks"],
+                          "exploits": pbt["exploits"]},
                   "note": note or pbt["note"]}
         if learning_curve:
             record["learning_curve"] = learning_curve

@@ -53,7 +53,11 @@ def _config(r: dict) -> str:
              for k, v in (r.get("config") or {}).items()]
     parts += [f"{k}={v}" for k, v in r["env_params"].items()]
     if r.get("pbt"):
-        parts.insert(0, f"PBT best of {r['pbt']['members_per_seed']} members")
+        exploits = r["pbt"].get("exploits")  # older records lack the count
+        parts.insert(0, f"PBT best of {r['pbt']['members_per_seed']} members"
+                     + ("" if exploits is None else
+                        ", no exploit (members trained apart)" if exploits == 0 else
+                        f", {exploits} exploit{'s' * (exploits != 1)}"))
     return ", ".join(parts) or "preset"
 
 

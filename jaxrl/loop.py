@@ -89,6 +89,18 @@ class Trainer:
         return self.algo.steps_per_update * self.updates_per_chunk
 
 
+def init_compiler_options() -> dict | None:
+    """XLA options for the program that makes a run's first states, on the CPU: LLVM at level 1,
+    not XLA's default 2. That program runs once, so how fast its code is does not matter, but
+    its compile is most of a short run's wait: the network initialisers' threefry and erf_inv
+    kernels take LLVM's level 2 seconds (A2C on CartPole, 4 seeds: 9.2 s, at level 1 3.1 s;
+    on LunarLander-v3 18.9 s and 6.8 s). The states come out bit for bit the same (compared
+    leaf by leaf for REINFORCE, A2C, PPO, A3C, DQN, DDPG, TD3 and SAC on classic tasks and
+    landers; tests/test_loop.py checks one). Level 0 would change them (by an ulp: another
+    float order), so it is not used. Other backends compile as they do by default."""
+    return {"xla_backend_optimization_level": 1} if jax.default_backend() == "cpu" else None
+
+
 def make_train(algo: Algorithm, num_seeds: int = 1, updates_per_chunk: int = 10,
                state_sharding=None, unroll: int = 1) -> Trainer:
     """Jitted init and chunk functions for `num_seeds` independent runs in one program.
@@ -121,7 +133,7 @@ def make_train(algo: Algorithm, num_seeds: int = 1, updates_per_chunk: int = 10,
         counter[0] += 1  # runs only while tracing
         return seeds_map(chunk_one)(states)
 
-    init_batch = jax.jit(seeds_map(algo.init))
+    init_batch = jax.jit(seeds_map(algo.init), compiler_options=init_compiler_options())
 
     def init_args(key, hp: dict | None = None, seeds_per_member: int | None = None):
         index = jnp.arange(num_seeds) % (seeds_per_member or num_seeds)

@@ -648,6 +648,11 @@ def pbt_summary(run: RunConfig, population, initial_members, returns, out_dir, m
                 "picked from the population; its schedule replays on fresh seeds with "
                 "--pbt-schedule",
     }
+    if out["exploits"] == 0 and main_process:
+        _warn(f"--pbt {run.pbt}: the run ended before its first exploit (every "
+              f"{run.pbt_interval} chunks): its best member is the best of {run.pbt} members "
+              "trained apart, not a PBT search; a smaller --chunk-updates or --pbt-interval "
+              "gives the population exploits")
     if out_dir and main_process:
         schedule = out["best_member_schedule_per_seed"][0]
         with open(os.path.join(out_dir, pbt.SCHEDULE_FILE), "w") as f:

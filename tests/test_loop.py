@@ -30,6 +30,27 @@ def test_eight_seeds_train_in_one_compiled_program():
     assert not np.allclose(w[0], w[1])
 
 
+def test_the_init_program_compiled_at_level_1_makes_the_default_compiles_states():
+    """On the CPU the first states' program compiles with LLVM at level 1 (`loop.
+    init_compiler_options`): a shorter compile, the same states bit for bit as the default
+    level's (DDPG: its actor, critic, target nets, optimizer states and replay buffer)."""
+    from jaxrl.agents import ddpg
+
+    env, params = envs.make("Pendulum-v1")
+    algo = ddpg.make(env, params, ddpg.DDPGConfig(num_envs=4))
+    trainer = loop.make_train(algo, 2, 5)
+    assert loop.init_compiler_options() == {"xla_backend_optimization_level": 1}
+    keys, hp = trainer.init_args(jax.random.key(3))
+    ours = trainer.init_batch(keys, hp)
+    default = jax.jit(jax.vmap(algo.init))(keys, hp)
+    leaves = [jax.tree.leaves(s) for s in (ours, default)]
+    assert len(leaves[0]) == len(leaves[1]) > 10
+    for a, b in zip(*leaves, strict=True):
+        if jax.dtypes.issubdtype(a.dtype, jax.dtypes.prng_key):
+            a, b = jax.random.key_data(a), jax.random.key_data(b)
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
 def test_same_seed_gives_identical_parameters_rolled_or_unrolled():
     """Two runs from one seed end with identical parameters. A third runs 2 updates per
     iteration of the chunk's loop (`unroll`, 5 updates a chunk: a remainder too): a different

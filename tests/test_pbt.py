@@ -121,12 +121,13 @@ def _run(tmp, name, **kw):
     return run, out
 
 
-def test_a_pbt_run_compiles_once_and_resumes_bit_for_bit(tmp_path):
+def test_a_pbt_run_compiles_once_and_resumes_bit_for_bit(tmp_path, capsys):
     cfg = a2c.A2CConfig(num_envs=8, rollout_len=8, normalize_rewards=True)
     run, base = _run(tmp_path, "base")
     summary = train(run, cfg, out_dir=str(base))  # 30 chunks of 256 steps, 14 exploits
     assert summary["compiles"] == 1
     assert summary["pbt"]["exploits"] == 14
+    assert "first exploit" not in capsys.readouterr().err
     rows = list(open(base / "pbt.csv"))
     assert len(rows) == 1 + 14 * 8  # a row per run per exploit
     ckpts = checkpoint.list_checkpoints(str(base / "checkpoints"))
@@ -144,6 +145,32 @@ def test_a_pbt_run_compiles_once_and_resumes_bit_for_bit(tmp_path):
     # every checkpoint kept has its host state beside it
     for path in checkpoint.list_checkpoints(str(cut / "checkpoints")):
         assert os.path.exists(pbt.PBT.sidecar(str(cut / "checkpoints"), checkpoint.chunk_of(path)))
+
+
+def test_a_run_that_ends_before_its_first_exploit_says_so_and_its_record_too(capsys):
+    # 3 chunks under an interval of 5: the population never copies a member, so its "best
+    # member" is the best of members trained apart. The CLI says so in one line, and the
+    # results record and page carry the exploit count.
+    import sys
+
+    sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(__file__)), "benchmarks"))
+    import records
+    import report
+
+    run = RunConfig(algo="a2c", total_steps=768, chunk_updates=4, eval_episodes=2, pbt=2,
+                    pbt_interval=5, num_seeds=1, pbt_fields=("lr",))
+    summary = train(run, a2c.A2CConfig(num_envs=8, rollout_len=8), quiet=True)
+    assert summary["pbt"]["exploits"] == 0
+    err = [line for line in capsys.readouterr().err.splitlines() if "exploit" in line]
+    assert err == ["jaxrl: --pbt 2: the run ended before its first exploit (every 5 chunks): "
+                   "its best member is the best of 2 members trained apart, not a PBT search; "
+                   "a smaller --chunk-updates or --pbt-interval gives the population exploits"]
+    (record,) = records.training_records(summary, run, "python -m jaxrl.train --pbt 2")
+    assert record["pbt"] == {"members_per_seed": 2, "interval_chunks": 5, "exploits": 0}
+    assert records.problems(record) == []
+    assert report._config(record).startswith("PBT best of 2 members, no exploit")
+    record["pbt"]["exploits"] = 3
+    assert report._config(record).startswith("PBT best of 2 members, 3 exploits")
 
 
 def test_a_population_finds_what_the_same_grid_misses_and_its_schedule_replays(tmp_path):
