@@ -119,13 +119,25 @@ def paired_reset_keys(num_seeds: int, num_episodes: int, run_seed: int):
         episodes.seed_keys(evaluation_key(run_seed), num_seeds))
 
 
+def read_records(path: str) -> list[dict]:
+    """The records of a results file (a JSON list of objects); ValueError, one line, else."""
+    import json
+
+    try:
+        with open(path) as f:
+            recs = json.load(f)
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise ValueError(f"{path!r} is not a results file: {e}") from None
+    if not isinstance(recs, list) or not all(isinstance(r, dict) for r in recs):
+        raise ValueError(f"{path!r} is not a results file (a JSON list of records)")
+    return recs
+
+
 def matching_records(path: str, num_seeds: int, num_episodes: int, run_seed: int) -> list[dict]:
     """The Pendulum-v1 records of `path` whose final evaluation played the paired episodes."""
-    import json
     import shlex
 
-    with open(path) as f:
-        recs = json.load(f)
+    recs = read_records(path)
     out = []
     for r in recs:
         if r.get("env") != "Pendulum-v1" or r.get("kind") or r.get("success_per_seed") is None:
@@ -162,6 +174,11 @@ def main(argv=None):
         p.error("--records compares seed by seed: it needs --paired-seeds")
     if args.records and not os.path.isfile(args.records):
         p.error(f"--records: no such file {args.records!r}")
+    if args.records:
+        try:
+            read_records(args.records)
+        except ValueError as e:
+            p.error(f"--records: {e}")
     t0 = time.perf_counter()
     v, us = jax.jit(value_iteration, static_argnums=(0, 1, 2))(n_th, n_w, n_u)
     seeds = max(1, args.paired_seeds)

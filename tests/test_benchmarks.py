@@ -3,6 +3,7 @@
 import os
 import sys
 
+import pytest
 from pytest import approx
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(__file__)), "benchmarks"))
@@ -185,7 +186,7 @@ def test_pendulum_optimum_quick():
     assert 0.5 < out["success_rate"] < 0.95, out
 
 
-def test_pendulum_optimum_plays_the_episodes_a_runs_final_evaluation_plays(tmp_path):
+def test_pendulum_optimum_plays_the_episodes_a_runs_final_evaluation_plays(tmp_path, capsys):
     """--paired-seeds draws the starts of a run's final evaluation: a zero-torque policy scores
     the same returns, seed by seed, through the evaluation (`evaluate_params` on the run's
     evaluation key) and from the paired reset keys; --records compares a matching record."""
@@ -235,6 +236,15 @@ def test_pendulum_optimum_plays_the_episodes_a_runs_final_evaluation_plays(tmp_p
     expected = 0.5 / np.maximum(dp, 1e-9)
     np.testing.assert_allclose(row["ratio_per_seed"], expected.round(4), rtol=1e-6)
     assert row["ratio_median"] == float(np.median(expected))
+    # A file that is not a list of records is one error line, not a traceback.
+    for text in ('{"env": "Pendulum-v1"}', "[1, 2]", "not json"):
+        path.write_text(text)
+        with pytest.raises(SystemExit) as e:
+            pendulum_optimum.main(["--paired-seeds", "2", "--records", str(path)])
+        assert e.value.code == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert ": error: --records: " in err[-1] and err[0].startswith("usage: ")
+        assert "is not a results file" in err[-1] and "Traceback" not in "".join(err)
 
 
 def test_env_throughput_writes_a_record_per_size_measured_against_gymnax(tmp_path):
