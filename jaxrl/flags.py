@@ -153,7 +153,7 @@ def build_parser(algo: str, env: str = DEFAULT_ENV) -> argparse.ArgumentParser:
                      "(needs tensorboardX: pip install tensorboardX)")
     run.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR from its "
                      "last checkpoint to its original budget (other flags: --quiet, --devices, "
-                     "--time-limit for this session)")
+                     "--time-limit for the resumed run)")
     run.add_argument("--keep-best", action="store_true",
                      help="also keep each seed's best policy so far, by the success rate and "
                      "then the mean return of each chunk's training episodes (or, with "
@@ -324,7 +324,7 @@ def parse_args(argv: list[str]) -> tuple[RunConfig, object, dict]:
         run.out = resume
         if "devices" in args:  # a checkpoint restores onto another device count
             run.devices = args["devices"]
-        if "time_limit" in args:  # this session's limit; the saved one otherwise
+        if "time_limit" in args:  # the resumed run's own limit; the saved one otherwise
             run.time_limit = args["time_limit"]
     extra["distributed"] = {k: args[k] for k in ("coordinator", "num_processes", "process_id")
                             if k in args}
