@@ -133,11 +133,11 @@ def read_records(path: str) -> list[dict]:
     return recs
 
 
-def matching_records(path: str, num_seeds: int, num_episodes: int, run_seed: int) -> list[dict]:
-    """The Pendulum-v1 records of `path` whose final evaluation played the paired episodes."""
+def matching_records(recs: list[dict], num_seeds: int, num_episodes: int, run_seed: int
+                     ) -> list[dict]:
+    """The Pendulum-v1 records of `recs` whose final evaluation played the paired episodes."""
     import shlex
 
-    recs = read_records(path)
     out = []
     for r in recs:
         if r.get("env") != "Pendulum-v1" or r.get("kind") or r.get("success_per_seed") is None:
@@ -174,9 +174,10 @@ def main(argv=None):
         p.error("--records compares seed by seed: it needs --paired-seeds")
     if args.records and not os.path.isfile(args.records):
         p.error(f"--records: no such file {args.records!r}")
+    recs = None
     if args.records:
         try:
-            read_records(args.records)
+            recs = read_records(args.records)  # read once, before the value iteration
         except ValueError as e:
             p.error(f"--records: {e}")
     t0 = time.perf_counter()
@@ -206,7 +207,7 @@ def main(argv=None):
                "returns_quantiles": np.quantile(returns, [0, .01, .05, .5]).tolist()}
     if args.records:
         results["records"] = []
-        for r in matching_records(args.records, seeds, args.episodes, args.run_seed):
+        for r in matching_records(recs, seeds, args.episodes, args.run_seed):
             ratio = np.asarray(r["success_per_seed"]) / np.maximum(per_seed, 1e-9)
             row = {"algo": r["algo"], "device": r["device"], "date": r["date"],
                    "wall_seconds": r["wall_seconds"],
