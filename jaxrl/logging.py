@@ -130,10 +130,14 @@ class Progress:
 
 class ChunkLengthNote:
     """Says once, on stderr, when a chunk is long for the run's `--time-limit` (which is checked
-    between chunks), and which `--chunk-updates` would make chunks of about a 20th of it."""
+    between chunks), and which `--chunk-updates` would make chunks of about a 20th of it. A
+    resumed run keeps its chunks (`--resume` takes no `--chunk-updates`): then the note says
+    that the chunk length is the run's, for a new run."""
 
-    def __init__(self, time_limit: float, updates_per_chunk: int, quiet: bool = False):
+    def __init__(self, time_limit: float, updates_per_chunk: int, quiet: bool = False,
+                 resumed: bool = False):
         self.time_limit, self.updates, self.said = time_limit, updates_per_chunk, quiet
+        self.resumed = resumed
 
     def __call__(self, info, states=None):
         if self.said or not self.time_limit or info.seconds <= max(5.0, self.time_limit / 10):
@@ -141,9 +145,11 @@ class ChunkLengthNote:
         self.said = True
         target = max(1.0, self.time_limit / 20)
         fewer = max(1, int(self.updates * target / info.seconds))
+        advice = (f"a resumed run keeps its chunks; a new run with --chunk-updates {fewer} "
+                  if self.resumed else f"--chunk-updates {fewer} ")
         print(f"jaxrl: a chunk of {self.updates} updates took {info.seconds:.0f} s, and "
-              f"--time-limit {self.time_limit:g} is checked between chunks: --chunk-updates "
-              f"{fewer} would make a chunk about {target:.0f} s", file=sys.stderr)
+              f"--time-limit {self.time_limit:g} is checked between chunks: {advice}"
+              f"would make a chunk about {target:.0f} s", file=sys.stderr)
 
 
 class TrainingSuccess:

@@ -525,7 +525,8 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
         callbacks.append(best)
     progress = Progress(steps_per_seed, num_runs, quiet, desc=f"{run.algo} {run.env}")
     callbacks.append(progress)
-    callbacks.append(ChunkLengthNote(run.time_limit, updates_per_chunk, quiet))
+    callbacks.append(ChunkLengthNote(run.time_limit, updates_per_chunk, quiet,
+                                     resumed=start_chunk > 0))
     tb = TensorBoardLogger(os.path.join(out_dir, "tensorboard")) \
         if tensorboard and out_dir and main_process else None
     if tb:

@@ -291,6 +291,13 @@ def test_the_time_limit_stops_before_a_chunk_that_would_end_past_it(monkeypatch,
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["jaxrl: a chunk of 40 updates took 10 s, and --time-limit 35 is checked "
                    "between chunks: --chunk-updates 7 would make a chunk about 2 s"]
+    clock[0] = 0.0  # a resumed run cannot change its chunks: the note says so
+    loop.run(_ClockTrainer(clock, 10.0), 0, 10, [ChunkLengthNote(35.0, 40, resumed=True)],
+             start_time=0.0, time_limit=35.0)
+    assert capsys.readouterr().err.strip().splitlines() == [
+        "jaxrl: a chunk of 40 updates took 10 s, and --time-limit 35 is checked between "
+        "chunks: a resumed run keeps its chunks; a new run with --chunk-updates 7 would make "
+        "a chunk about 2 s"]
     clock[0] = 0.0  # a chunk short for the limit (or no limit) says nothing
     loop.run(_ClockTrainer(clock, 1.0), 0, 10, [ChunkLengthNote(100.0, 40),
                                                  ChunkLengthNote(0.0, 40)], start_time=0.0)
