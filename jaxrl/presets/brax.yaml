@@ -43,9 +43,11 @@ brax-ant:
   # The off-policy scale recipe (FastTD3's structure, Seo et al. 2025): 1,024 envs into one
   # 2.1M-transition buffer on the device (0.55 GB a seed), minibatches of 8,192, 2 gradient
   # steps per step of all envs, wide LayerNorm critics over 101 atoms (C51), 3-step targets,
-  # per-env noise std in [0.001, 0.4]. Starting points: TD3's, on an H200 (2026-12-24, 4 seeds,
-  # 7 programs sharing the GPU), reached greedy 1,658 median [1,403, 1,766] at 4.8M steps in
-  # 274 s (9.6e4 steps/s), still rising; DDPG's and SAC's are not yet measured.
+  # per-env noise std in [0.001, 0.4]. Measured (4 seeds, greedy median [min, max], wall-clock
+  # with compile): SAC alone on an H100, 7,024 [5,681, 7,780] at 18.0M steps a seed in 466 s
+  # (1.78e5 steps/s); DDPG on an H100 shared with three programs, 3,976 [2,681, 4,311] at 10.0M
+  # in 328 s; TD3 on an H200 shared with six, 1,658 [1,403, 1,766] at 4.8M in 274 s. All three
+  # were still rising at their limits (docs/results.md).
   ddpg:
     total_steps: 50000000
     num_envs: 1024

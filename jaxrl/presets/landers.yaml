@@ -13,7 +13,9 @@ LunarLander-v3:
     hidden: [256, 256]
     exploration_fraction: 0.12
     eps_end: 0.1
-  a2c:  # a starting point, not yet measured (docs/benchmarks.md has the command)
+  # Measured on an H200 (8 seeds, 10.0M steps a seed in 274 s): greedy 150 [-131, 242]
+  # (docs/results.md).
+  a2c:
     total_steps: 6000000
     num_envs: 256
     rollout_len: 16
@@ -25,7 +27,9 @@ LunarLander-v3:
     lr: 0.0005
     anneal_lr: true
     ent_coef: 0.01
-  a3c:  # a starting point, not yet measured (docs/benchmarks.md has the command)
+  # A starting point: a --sweep of lr 1e-3 and 3e-3 on a shared H200 stayed below 0 at 0.86M
+  # steps a seed (docs/results.md).
+  a3c:
     total_steps: 6000000
     num_actors: 16
     envs_per_actor: 16
@@ -52,7 +56,9 @@ LunarLanderContinuous-v3:
     learning_starts: 10000
     hidden: [400, 300]
     exploration_noise: 0.1
-  sac:  # a starting point, not yet measured (docs/benchmarks.md has the command): rl-zoo's
+  # rl-zoo's settings; a starting point, measured only starved (23.8k steps a seed on a GPU
+  # shared with three programs: -96.9).
+  sac:
     total_steps: 500000
     num_envs: 16
     gradient_steps: 16
@@ -86,7 +92,9 @@ MarsLander-v0:
     lr: 0.001
     anneal_lr: true
     ent_coef: 0.01
-  a3c:  # a starting point, not yet measured (docs/benchmarks.md has the command)
+  # A starting point: a --sweep of lr 1e-3 and 3e-3 on a shared H200 reached 74 and -268 at 1.9M
+  # steps a seed, no landing (docs/results.md).
+  a3c:
     total_steps: 20000000
     num_actors: 16
     envs_per_actor: 16
