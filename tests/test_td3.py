@@ -91,3 +91,43 @@ def test_target_smoothing_noise_is_clipped():
     c = _critic_after_learning(target_noise=5.0, target_noise_clip=0.5)
     assert all(np.array_equal(x, y) for x, y in zip(a, b))
     assert not all(np.array_equal(x, y) for x, y in zip(a, c))
+
+
+def test_grouped_delayed_steps_equal_the_masked_ones(monkeypatch):
+    """With gradient_steps a multiple of policy_delay, the scan runs over groups whose first
+    step moves the actor and the targets and whose others move the critic alone: after updates
+    that straddle the learning start, every leaf of the state equals the masked update's (each
+    step computing the actor's move and a mask keeping it on even steps only) up to XLA's
+    rounding of the other program in the last bits (relative differences ~1e-7 on this CPU),
+    and so does the critic loss reported; the actor loss is the mean over the steps the actor
+    moved."""
+    from jaxrl.agents import ddpg
+
+    def run(grouped, **kw):
+        monkeypatch.setattr(ddpg, "GROUP_DELAYED", grouped)
+        algo = _algo(**kw)
+        state = algo.init(jax.random.key(3))
+        update = jax.jit(algo.update)
+        metrics = []
+        for _ in range(5):
+            state, m = update(state)
+            metrics.append(m)
+        return state, metrics
+
+    for steps in (2, 4):
+        masked, m_masked = run(False, gradient_steps=steps)
+        grouped, m_grouped = run(True, gradient_steps=steps)
+        assert int(grouped.updates) == 5 and int(grouped.buffer.size) == 10
+        for x, y in zip(jax.tree.leaves(masked), jax.tree.leaves(grouped), strict=True):
+            if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key):
+                x, y = jax.random.key_data(x), jax.random.key_data(y)
+            if jnp.issubdtype(x.dtype, jnp.floating):  # another program: XLA's last bits
+                np.testing.assert_allclose(x, y, rtol=2e-5, atol=1e-8)
+            else:
+                np.testing.assert_array_equal(x, y)
+        np.testing.assert_allclose([m["critic_loss"] for m in m_masked],
+                                   [m["critic_loss"] for m in m_grouped], rtol=2e-5)
+        assert float(m_grouped[-1]["critic_loss"]) > 0.0
+    # gradient_steps 3 is not a multiple of 2: the masked path, as before.
+    state, _ = run(True, gradient_steps=3)
+    assert int(state.updates) == 5

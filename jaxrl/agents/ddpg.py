@@ -73,6 +73,11 @@ class DDPGState:
     noise_scale: jax.Array | None = None  # [num_envs, 1] each env's noise std (per_env_noise)
 
 
+# Off for a test that compares the grouped delayed update with the masked one.
+GROUP_DELAYED = True
+ACTOR_METRICS = ("actor_loss",)
+
+
 def actor_loss(actor, critics: off_policy.Critics, actor_params, critic_params, obs):
     loss = -jnp.mean(critics.first(critic_params, obs, actor.apply(actor_params, obs)))
     return loss, {"actor_loss": loss}
@@ -149,7 +154,9 @@ def make(env, env_params, config: DDPGConfig = DDPGConfig(), total_steps: int | 
                          -clip, clip)
         return jnp.clip(a + noise, low, high)
 
-    def learn(state: DDPGState, xs):
+    def learn(state: DDPGState, xs, move=None):
+        """One critic step, and the actor's and the targets' (all with `move` True; none with
+        False; None: at steps that are multiples of policy_delay, masked at run time)."""
         key, step = xs
         hp = state.hp
         k_batch, k_target = jax.random.split(key) if config.target_noise > 0 else (key, key)
@@ -164,6 +171,8 @@ def make(env, env_params, config: DDPGConfig = DDPGConfig(), total_steps: int | 
         critic_params, critic_opt = apply_gradients(
             tx(hp), c_grads, state.critic_opt, state.critic, hp["critic_lr"]
         )
+        if move is False:  # TD3 between its delayed steps: the critic alone
+            return state.replace(critic=critic_params, critic_opt=critic_opt), c_metrics
         a_grads, a_metrics = jax.grad(actor_loss, argnums=2, has_aux=True)(
             actor, critics, state.actor, critic_params, batch["obs"]
         )
@@ -175,12 +184,32 @@ def make(env, env_params, config: DDPGConfig = DDPGConfig(), total_steps: int | 
             actor_target=losses.polyak(state.actor_target, actor_params, hp["tau"]),
             critic_target=losses.polyak(state.critic_target, critic_params, hp["tau"]),
         )
-        if config.policy_delay > 1:  # TD3: the actor and the targets move every d-th step
-            move = step % config.policy_delay == 0
+        if config.policy_delay > 1 and move is None:  # TD3: the actor and targets move
+            move = step % config.policy_delay == 0    # every d-th step
             new = {k: jax.tree.map(lambda a, b: jnp.where(move, a, b), v, getattr(state, k))
                    for k, v in new.items()}
         state = state.replace(critic=critic_params, critic_opt=critic_opt, **new)
         return state, {**c_metrics, **a_metrics}
+
+    # TD3 with gradient_steps a multiple of policy_delay d: the scan runs over groups of d
+    # steps whose first moves the actor and the targets and whose others the critic alone: the
+    # same states as masking every step's actor update (tests/test_td3.py), without computing
+    # the d - 1 of every d that the mask would throw away.
+    delay = config.policy_delay
+    group = delay if delay > 1 and GROUP_DELAYED and config.gradient_steps % delay == 0 else 1
+
+    def learn_group(state: DDPGState, xs):
+        keys, steps = xs
+        critic_metrics, actor_metrics = [], {}
+        for j in range(group):
+            state, m = learn(state, (keys[j], steps[j]), move=j == 0)
+            critic_metrics.append({k: m.pop(k) for k in list(m) if k not in ACTOR_METRICS})
+            actor_metrics.update(m)
+        # Critic metrics over every step, the actor's over the steps it moved.
+        return state, {**jax.tree.map(lambda *x: jnp.stack(x), *critic_metrics),
+                       **actor_metrics}
+
+    learn_fn = learn if group == 1 else learn_group
 
     def update(state: DDPGState):
         hp = state.hp
@@ -207,9 +236,9 @@ def make(env, env_params, config: DDPGConfig = DDPGConfig(), total_steps: int | 
         if config.per_env_noise:
             fresh = noise_scales(jax.random.fold_in(k_noise, 1), hp)
             state = state.replace(noise_scale=jnp.where(done, fresh, scale))
-        state, metrics = off_policy.learn_steps(state, learn, k_learn, config.gradient_steps,
+        state, metrics = off_policy.learn_steps(state, learn_fn, k_learn, config.gradient_steps,
                                                 plan.learning_starts,
-                                                config.unroll_gradient_steps)
+                                                config.unroll_gradient_steps, group)
         metrics.update(episode_metrics(traj))
         return state.replace(updates=state.updates + 1), metrics
 

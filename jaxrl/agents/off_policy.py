@@ -129,20 +129,30 @@ def collect(state, vec_env, policy, key, store_done: bool, normalize_obs: bool):
 
 
 def learn_steps(state, learn, key, gradient_steps: int, learning_starts: int,
-                unroll: bool = False):
+                unroll: bool = False, group: int = 1):
     """`gradient_steps` calls of `learn(state, (key, step)) -> (state, metrics)` in a scan
     (step: the global learning step, for delayed updates), their metrics averaged; none, and
-    zero metrics, while the buffer holds fewer than `learning_starts` transitions."""
+    zero metrics, while the buffer holds fewer than `learning_starts` transitions.
+
+    With `group` g > 1 (dividing `gradient_steps`), `learn` takes g steps at once: its keys [g]
+    and steps [g], the first of which is a multiple of g (TD3's delayed actor moves at that
+    one, so each group's pattern is fixed in the program rather than masked at run time)."""
+    if gradient_steps % group:
+        raise ValueError(f"group {group} must divide gradient_steps {gradient_steps}")
     keys = jax.random.split(key, gradient_steps)
+
+    def grouped(x):
+        return x if group == 1 else x.reshape(gradient_steps // group, group, *x.shape[1:])
 
     def train(state):
         steps = state.updates * gradient_steps + jnp.arange(gradient_steps)
-        state, m = jax.lax.scan(learn, state, (keys, steps), unroll=unroll)
+        state, m = jax.lax.scan(learn, state, (grouped(keys), grouped(steps)), unroll=unroll)
         return state, jax.tree.map(jnp.mean, m)
 
     def skip(state):
-        shapes = jax.eval_shape(lambda s: learn(s, (keys[0], state.updates))[1], state)
-        return state, jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
+        first = (grouped(keys)[0], grouped(state.updates + jnp.arange(gradient_steps))[0])
+        shapes = jax.eval_shape(lambda s: learn(s, first)[1], state)
+        return state, jax.tree.map(lambda s: jnp.zeros((), s.dtype), shapes)  # as the means
 
     return jax.lax.cond(state.buffer.size >= learning_starts, train, skip, state)
 
