@@ -27,6 +27,8 @@ def test_twin_critic_loss_and_min_target_by_hand():
     q = critics.all(params, obs, act)
     np.testing.assert_allclose(q, [[1.0, 3.0], [2.0, 6.0]])
     np.testing.assert_allclose(jnp.min(q, axis=0), [1.0, 3.0])  # the target takes the minimum
+    # The critic DDPG's and TD3's actor climbs: the first, from its own parameters alone.
+    np.testing.assert_allclose(critics.first(params, obs, act), [1.0, 3.0])
     target = jnp.array([0.0, 1.0])
     loss, m = critics.loss(params, {"obs": obs, "action": act}, target)
     # Q1: 0.5 * mean((1-0)^2, (3-1)^2) = 1.25; Q2: 0.5 * mean((2-0)^2, (6-1)^2) = 7.25; sum 8.5

@@ -90,7 +90,9 @@ class Critics:
         return self.value(self.apply(params, obs, action))
 
     def first(self, params, obs, action):  # [B]: the critic DDPG's actor climbs
-        return self.all(params, obs, action)[0]
+        if self.n > 1:  # the first critic's parameters alone: the other's forward is not needed
+            params = jax.tree.map(lambda x: x[0], params)
+        return self.value(self.critic.apply(params, obs, action))
 
     def target(self, next_out, reward, discount, bonus=0.0):
         """The TD target of the target critics' output at (s', a'): a value [B], or the
