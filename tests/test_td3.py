@@ -130,6 +130,8 @@ def test_grouped_delayed_steps_equal_the_masked_ones(monkeypatch):
         np.testing.assert_allclose([m["critic_loss"] for m in m_masked],
                                    [m["critic_loss"] for m in m_grouped], rtol=2e-5)
         assert float(m_grouped[-1]["critic_loss"]) > 0.0
+        assert m_grouped[-1].keys() == m_masked[-1].keys()  # the actor's loss too
+        assert np.isfinite(float(m_grouped[-1]["actor_loss"]))
     # gradient_steps 3 is not a multiple of 2: the masked path, as before.
     state, _ = run(True, gradient_steps=3)
     assert int(state.updates) == 5

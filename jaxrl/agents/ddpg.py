@@ -73,9 +73,9 @@ class DDPGState:
     noise_scale: jax.Array | None = None  # [num_envs, 1] each env's noise std (per_env_noise)
 
 
-# Off for a test that compares the grouped delayed update with the masked one.
+# TD3's grouped delayed update (see `make`); off only for the test that compares it with the
+# masked one.
 GROUP_DELAYED = True
-ACTOR_METRICS = ("actor_loss",)
 
 
 def actor_loss(actor, critics: off_policy.Critics, actor_params, critic_params, obs):
@@ -193,21 +193,21 @@ def make(env, env_params, config: DDPGConfig = DDPGConfig(), total_steps: int | 
 
     # TD3 with gradient_steps a multiple of policy_delay d: the scan runs over groups of d
     # steps whose first moves the actor and the targets and whose others the critic alone: the
-    # same states as masking every step's actor update (tests/test_td3.py), without computing
-    # the d - 1 of every d that the mask would throw away.
+    # states of masking every step's actor update, up to XLA's last-bit rounding
+    # (tests/test_td3.py), without computing the d - 1 moves in d that the mask throws away.
     delay = config.policy_delay
     group = delay if delay > 1 and GROUP_DELAYED and config.gradient_steps % delay == 0 else 1
 
     def learn_group(state: DDPGState, xs):
         keys, steps = xs
-        critic_metrics, actor_metrics = [], {}
+        ms = []
         for j in range(group):
             state, m = learn(state, (keys[j], steps[j]), move=j == 0)
-            critic_metrics.append({k: m.pop(k) for k in list(m) if k not in ACTOR_METRICS})
-            actor_metrics.update(m)
-        # Critic metrics over every step, the actor's over the steps it moved.
-        return state, {**jax.tree.map(lambda *x: jnp.stack(x), *critic_metrics),
-                       **actor_metrics}
+            ms.append(m)
+        # The critics' metrics over every step, the actor's over the step it moved.
+        critic_keys = ms[1].keys()
+        return state, {**{k: jnp.stack([m[k] for m in ms]) for k in critic_keys},
+                       **{k: v for k, v in ms[0].items() if k not in critic_keys}}
 
     learn_fn = learn if group == 1 else learn_group
 
