@@ -132,6 +132,12 @@ def test_grouped_delayed_steps_equal_the_masked_ones(monkeypatch):
         assert float(m_grouped[-1]["critic_loss"]) > 0.0
         assert m_grouped[-1].keys() == m_masked[-1].keys()  # the actor's loss too
         assert np.isfinite(float(m_grouped[-1]["actor_loss"]))
-    # gradient_steps 3 is not a multiple of 2: the masked path, as before.
-    state, _ = run(True, gradient_steps=3)
-    assert int(state.updates) == 5
+    # gradient_steps 3 is not a multiple of 2: the masked path either way, the same program,
+    # so bit for bit the same states.
+    on, _ = run(True, gradient_steps=3)
+    off, _ = run(False, gradient_steps=3)
+    assert int(on.updates) == 5
+    for x, y in zip(jax.tree.leaves(off), jax.tree.leaves(on), strict=True):
+        if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key):
+            x, y = jax.random.key_data(x), jax.random.key_data(y)
+        np.testing.assert_array_equal(x, y)
