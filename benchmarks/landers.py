@@ -93,13 +93,22 @@ def member_rows(summary, algo, env_id, seeds, eval_episodes, sampled=None):
     success = summary["eval_success_rate_per_seed"] or [float("nan")] * len(returns)
     at_limit = summary["eval_time_limit_rate_per_seed"]
     endings = summary.get("eval_endings_per_seed") or {}
+    pbt = summary.get("pbt")
+    if pbt:  # one row: each seed's best member of its population (as its results record)
+        groups = [({}, list(pbt["best_run_per_seed"]))]
+    else:
+        groups = [(member, list(range(i * seeds, (i + 1) * seeds)))
+                  for i, member in enumerate(summary.get("sweep") or [{}])]
+
+    def pick(values, part):
+        return [values[r] for r in part]
+
     rows = []
-    for i, member in enumerate(summary.get("sweep") or [{}]):
-        part = slice(i * seeds, (i + 1) * seeds)
-        found = [s for s in solved[part] if s]
-        ok = success[part]
+    for member, part in groups:
+        found = [s for s in pick(solved, part) if s]
+        ok = pick(success, part)
         rows.append({
-            "algo": algo, "env": env_id, "seeds": seeds,
+            "algo": algo, "env": env_id, "seeds": seeds, "pbt_best_member": bool(pbt),
             "sweep": {k: v for k, v in member.items() if not k.startswith("eval_")},
             "env_steps_per_seed": summary["env_steps_per_seed"],
             "stopped_by_time_limit": summary["stopped_by_time_limit"],
@@ -110,21 +119,21 @@ def member_rows(summary, algo, env_id, seeds, eval_episodes, sampled=None):
             "successes_per_seed": [round(x * eval_episodes) for x in ok],
             "successes_median": float(np.median(ok) * eval_episodes),
             # Greedy episodes still flying at the episode limit: a lander that hovers.
-            "at_time_limit_per_seed": [round(x * eval_episodes) for x in at_limit[part]],
-            "at_time_limit_median": float(np.median(at_limit[part]) * eval_episodes),
+            "at_time_limit_per_seed": [round(x * eval_episodes) for x in pick(at_limit, part)],
+            "at_time_limit_median": float(np.median(pick(at_limit, part)) * eval_episodes),
             # How every evaluation episode ended (landed, crashed, asleep off the flag, time limit).
-            "endings_per_seed": {name: [round(x * eval_episodes) for x in r[part]]
+            "endings_per_seed": {name: [round(x * eval_episodes) for x in pick(r, part)]
                                  for name, r in endings.items()},
-            "crashed_median": float(np.median(endings["crashed"][part]) * eval_episodes)
+            "crashed_median": float(np.median(pick(endings["crashed"], part)) * eval_episodes)
             if endings else None,
-            "eval_return_median": float(np.median(returns[part])),
-            "eval_return_mean": float(np.mean(returns[part])),
-            "eval_return_per_seed": returns[part],
-            "sampled_return_per_seed": None if sampled is None else sampled[0][part],
+            "eval_return_median": float(np.median(pick(returns, part))),
+            "eval_return_mean": float(np.mean(pick(returns, part))),
+            "eval_return_per_seed": pick(returns, part),
+            "sampled_return_per_seed": None if sampled is None else pick(sampled[0], part),
             "sampled_return_median": None if sampled is None
-            else float(np.median(sampled[0][part])),
+            else float(np.median(pick(sampled[0], part))),
             "sampled_successes_per_seed": None if sampled is None or sampled[1] is None
-            else [round(x * eval_episodes) for x in sampled[1][part]],
+            else [round(x * eval_episodes) for x in pick(sampled[1], part)],
             "train_s_with_compile": summary["train_seconds"],
             "train_s_without_compile": summary["train_seconds"] - summary["compile_seconds"],
             # --keep-best: each seed's best training chunk's policy, on the same test episodes.
@@ -138,13 +147,16 @@ def best_policy_row(best, part, eval_episodes):
     if not best:
         return None
     ok = best["eval_success_rate_per_seed"]
-    returns = best["eval_return_per_seed"][part]
-    return {"chunk_per_seed": best["chunks"][part],
-            "env_steps_per_seed": best["env_steps_per_seed"][part],
+    def pick(values):
+        return [values[r] for r in part]
+
+    returns = pick(best["eval_return_per_seed"])
+    return {"chunk_per_seed": pick(best["chunks"]),
+            "env_steps_per_seed": pick(best["env_steps_per_seed"]),
             "successes_per_seed": None if ok is None
-            else [round(x * eval_episodes) for x in ok[part]],
+            else [round(x * eval_episodes) for x in pick(ok)],
             "successes_median": None if ok is None
-            else float(np.median(ok[part]) * eval_episodes),
+            else float(np.median(pick(ok)) * eval_episodes),
             "eval_return_per_seed": returns, "eval_return_median": float(np.median(returns))}
 
 
@@ -243,7 +255,8 @@ def main(argv=None):
                          args.eval_episodes, gif=args.gif, gif_episodes=args.gif_episodes,
                          results=args.results, note=args.note):
             rows.append(r)
-            name = f"{env_id} {algo}" + "".join(f" {k}={v:g}" for k, v in r["sweep"].items())
+            name = f"{env_id} {algo}" + "".join(f" {k}={v:g}" for k, v in r["sweep"].items()) \
+                + (" (PBT best)" if r["pbt_best_member"] else "")
             print(f"{name:<30}{r['seeds_solved']:>4}/{args.seeds:<2}"
                   f"{_f(r['episodes_to_solve_median'], '.0f'):>10}"
                   f"{_f(r['steps_to_solve_median'], '.3g'):>11}{r['successes_median']:>13.1f}"

@@ -31,6 +31,9 @@ any of `OPTIONAL`:
                               members, no search)}; return_per_seed is then each seed's best member
                               (picked by its training episodes), not independent seeds of one
                               config
+    schedule                  (optional) the hyper-parameter schedule a run replayed as fixed
+                              settings (`--pbt-schedule`): its segments, [{from_chunk, name:
+                              value, ...}], copied from the file the command names
 
 A throughput record has `kind: "throughput"` and names its peer and the ratio measured in the same
 command (`THROUGHPUT`). `benchmarks/report.py` renders `docs/results.md` from every record.
@@ -48,7 +51,7 @@ import sys
 REQUIRED = ("algo", "env", "env_params", "device", "date", "commit", "command", "seeds",
             "env_steps_per_seed", "wall_seconds", "compile_seconds", "eval_episodes",
             "return_per_seed", "sampled_return_per_seed", "success_per_seed")
-OPTIONAL = ("config", "note", "source", "learning_curve", "pbt")
+OPTIONAL = ("config", "note", "source", "learning_curve", "pbt", "schedule")
 THROUGHPUT = ("kind", "what", "env", "device", "date", "commit", "command", "ours", "peer",
               "peer_value", "ours_value", "unit", "ratio")
 
@@ -134,6 +137,10 @@ def training_records(summary: dict, run, command: str, sampled_return_per_seed=N
         config = {k: v for k, v in member.items() if not k.startswith("eval_")}
         if config:
             record["config"] = config
+        if getattr(run, "pbt_schedule", None):
+            from jaxrl.pbt import Schedule
+
+            record["schedule"] = Schedule.load(run.pbt_schedule).segments
         if learning_curve:
             record["learning_curve"] = learning_curve
         if note:
@@ -193,6 +200,10 @@ def problems(record: dict) -> list[str]:
     for key in ("wall_seconds", "compile_seconds"):
         if record[key] is not None and not isinstance(record[key], (int, float)):
             out.append(f"{key} must be a number (seconds) or null")
+    schedule = record.get("schedule")
+    if schedule is not None and not (isinstance(schedule, list) and schedule and all(
+            isinstance(s, dict) and isinstance(s.get("from_chunk"), int) for s in schedule)):
+        out.append("schedule must be a list of settings, each with its from_chunk")
     try:
         datetime.date.fromisoformat(record["date"])
     except (TypeError, ValueError):

@@ -58,6 +58,8 @@ def _config(r: dict) -> str:
                      + ("" if exploits is None else
                         ", no exploit (members trained apart)" if exploits == 0 else
                         f", {exploits} exploit{'s' * (exploits != 1)}"))
+    if r.get("schedule"):
+        parts.insert(0, f"a PBT member's schedule replayed ({len(r['schedule'])} settings)")
     return ", ".join(parts) or "preset"
 
 
@@ -171,11 +173,11 @@ README_MIN_SEEDS = 4  # fewer seeds are a probe, not a result
 
 def readme_table(all_records: list[tuple[str, dict]]) -> str:
     """The README's short table: per (algo, env), its newest record of the preset (no sweep
-    config, not a PBT population's best member, at least 4 independent seeds), in the order of
+    config, not a PBT population's best member nor a replayed schedule, at least 4 independent seeds), in the order of
     the results page's families."""
     newest: dict[tuple[str, str], dict] = {}
     for _, r in all_records:
-        if (r.get("kind") == "throughput" or r.get("config") or r.get("pbt")
+        if (r.get("kind") == "throughput" or r.get("config") or r.get("pbt") or r.get("schedule")
                 or r["seeds"] < README_MIN_SEEDS):
             continue
         key = (r["algo"], r["env"])

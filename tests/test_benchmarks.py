@@ -157,6 +157,14 @@ def test_landers_splits_a_sweep_into_one_row_per_member():
                                 "eval_return_per_seed": [50.0, 70.0], "eval_return_median": 60.0}
     assert b["best_policy"]["successes_per_seed"] == [6, 9]
     assert b["best_policy"]["eval_return_median"] == 200.0
+    # A PBT run (2 seeds' populations of 2, seed-major runs as the population orders them): one
+    # row of each seed's best member, as its results record has, not the rows of runs 0 and 1.
+    pbt = {**summary, "sweep": None, "pbt": {"best_run_per_seed": [3, 0]}}
+    (p,) = landers.member_rows(pbt, "a2c", "LunarLander-v3", 2, 10, sampled)
+    assert p["pbt_best_member"] and not a["pbt_best_member"] and p["sweep"] == {}
+    assert p["eval_return_per_seed"] == [260.0, 10.0] and p["sampled_return_per_seed"] == [5.0, 1.0]
+    assert p["successes_per_seed"] == [10, 0] and p["seeds_solved"] == 1
+    assert p["best_policy"]["chunk_per_seed"] == [2, 3]
 
 
 def test_landers_evaluates_a_policy_agent_with_sampled_actions_too():

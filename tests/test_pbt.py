@@ -215,6 +215,23 @@ def test_a_population_finds_what_the_same_grid_misses_and_its_schedule_replays(t
         want = [s for s in segments if s["from_chunk"] <= chunk][-1]["lr"]
         assert lrs_now == [pytest.approx(want, rel=1e-7)] * 2, (chunk, want)
     assert len(seen) == 21 and not math.isnan(replay["eval_return_per_seed"][0])
+    # Its results record carries the schedule it replayed, and is not the preset's.
+    import sys
+
+    sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(__file__)), "benchmarks"))
+    import records
+    import report
+
+    (record,) = records.training_records(replay, run, "python -m jaxrl.train --config c.json")
+    assert record["schedule"] == segments and records.problems(record) == []
+    assert report._config(record).startswith(f"a PBT member's schedule replayed ({len(segments)}")
+    eight = {**record, "seeds": 8, "return_per_seed": [1.0] * 8, "sampled_return_per_seed": None,
+             "success_per_seed": None}  # the README's table takes records of >= 4 seeds
+    plain = {k: v for k, v in eight.items() if k != "schedule"}
+    assert "| a2c |" in report.readme_table([("x", plain)])
+    assert "| a2c |" not in report.readme_table([("x", eight)])
+    assert records.problems({**record, "schedule": [{"lr": 1.0}]}) == [
+        "schedule must be a list of settings, each with its from_chunk"]
 
 
 def test_a_scorer_ranks_the_members_in_place_of_their_training_episodes():
