@@ -45,9 +45,9 @@ brax-ant:
   # steps per step of all envs, wide LayerNorm critics over 101 atoms (C51), 3-step targets,
   # per-env noise std in [0.001, 0.4]. Measured (4 seeds, greedy median [min, max], wall-clock
   # with compile): SAC alone on an H100, 7,024 [5,681, 7,780] at 18.0M steps a seed in 466 s
-  # (1.78e5 steps/s); DDPG on an H100 shared with three programs, 3,976 [2,681, 4,311] at 10.0M
-  # in 328 s; TD3 on an H200 shared with six, 1,658 [1,403, 1,766] at 4.8M in 274 s. All three
-  # were still rising at their limits (docs/results.md).
+  # (1.78e5 steps/s); DDPG alone on an H200, 5,129 [4,150, 6,093] at 31.9M in 468 s (3.17e5
+  # steps/s); TD3 alone on an H200 in a 130-s run, 1,741 [582, 2,985] at 4.9M (2.6e5 steps/s
+  # once compiled). Each was still rising at its limit (docs/results.md).
   ddpg:
     total_steps: 50000000
     num_envs: 1024
