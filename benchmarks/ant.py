@@ -115,6 +115,9 @@ def train_ours(algo: str, steps: int, out: str | None, seeds: int, extra: list[s
             "wall_s": time.perf_counter() - t0, "train_s": summary["train_seconds"],
             "compile_s": summary["compile_seconds"], "steps_per_s": summary["steps_per_second"],
             "eval_return_per_seed": summary["eval_return_per_seed"],
+            # A PBT run's eval_return_per_seed holds every member; its result is each seed's
+            # best member (as its results record has).
+            "pbt_best_run_per_seed": (summary.get("pbt") or {}).get("best_run_per_seed"),
             "curve": [{"env_steps": h.env_steps, "seconds": h.wall_time,
                        "train_return": float(h.metrics["episode_return"].mean())}
                       for h in history if "episode_return" in h.metrics]}
@@ -162,7 +165,10 @@ def main(argv=None):
             results[algo] = r
             print(f"ours {algo}: {r['env_steps_per_seed']:,} steps in {r['train_s']:.0f} s "
                   f"(compile {r['compile_s']:.0f} s), {r['steps_per_s']:.3g} steps/s, "
-                  f"greedy eval {r['eval_return_per_seed']}", flush=True)
+                  f"greedy eval {r['eval_return_per_seed']}"
+                  + ("" if r["pbt_best_run_per_seed"] is None else
+                     f" (PBT: each seed's best member is run {r['pbt_best_run_per_seed']})"),
+                  flush=True)
             write_json(args.json, results)
     if "brax" in parts:
         import brax_ppo

@@ -393,3 +393,22 @@ def test_learning_on_off_quick(tmp_path):
     with pytest.raises(SystemExit) as e:
         learning_on_off.main([str(tmp_path)])
     assert str(e.value) == f"learning_on_off.py: error: no config.json in {tmp_path}"
+
+
+def test_ant_names_a_pbt_runs_best_members(monkeypatch, capsys):
+    # A PBT run's summary evaluates every member; the script's output names each seed's best
+    # member (its record holds that member alone). The training itself is stood in for: a real
+    # one compiles the Ant's programs for most of a minute here.
+    import ant
+
+    import jaxrl.run
+
+    summary = {"env_steps_per_seed": 100, "train_seconds": 2.0, "compile_seconds": 1.0,
+               "steps_per_second": 50.0, "eval_return_per_seed": [1.0, 9.0], "history": [],
+               "pbt": {"best_run_per_seed": [1]}}
+    monkeypatch.setattr(jaxrl.run, "train", lambda run, cfg, **kw: summary)
+    out = ant.main(["--parts", "ddpg", "--results", "", "--extra", "--pbt 2"])
+    assert out["ddpg"]["pbt_best_run_per_seed"] == [1]
+    assert "(PBT: each seed's best member is run [1])" in capsys.readouterr().out
+    summary.pop("pbt")
+    assert ant.main(["--parts", "ddpg", "--results", ""])["ddpg"]["pbt_best_run_per_seed"] is None
