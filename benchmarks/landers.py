@@ -83,9 +83,15 @@ def episodes_to_solve(history, line: float, window: int = 100, metric: str = "re
     return out
 
 
+def _pick(values, runs):
+    """The entries of a per-run list (or array) at the run indices `runs`, as a list."""
+    return [values[r] for r in runs]
+
+
 def member_rows(summary, algo, env_id, seeds, eval_episodes, sampled=None):
     """One result row per sweep member of a training summary (runs are member-major: run r is
-    member r // seeds); one row when the run had no sweep. `sampled`: (return per run, success
+    member r // seeds); one row when the run had no sweep, and for a PBT run one row of each
+    seed's best member. `sampled`: (return per run, success
     rate per run or None) of the sampled-action evaluation."""
     metric, line, name = solve_line(env_id)
     solved = episodes_to_solve(summary["history"], line, metric=metric)
@@ -100,13 +106,10 @@ def member_rows(summary, algo, env_id, seeds, eval_episodes, sampled=None):
         groups = [(member, list(range(i * seeds, (i + 1) * seeds)))
                   for i, member in enumerate(summary.get("sweep") or [{}])]
 
-    def pick(values, part):
-        return [values[r] for r in part]
-
     rows = []
     for member, part in groups:
-        found = [s for s in pick(solved, part) if s]
-        ok = pick(success, part)
+        found = [s for s in _pick(solved, part) if s]
+        ok = _pick(success, part)
         rows.append({
             "algo": algo, "env": env_id, "seeds": seeds, "pbt_best_member": bool(pbt),
             "sweep": {k: v for k, v in member.items() if not k.startswith("eval_")},
@@ -119,21 +122,21 @@ def member_rows(summary, algo, env_id, seeds, eval_episodes, sampled=None):
             "successes_per_seed": [round(x * eval_episodes) for x in ok],
             "successes_median": float(np.median(ok) * eval_episodes),
             # Greedy episodes still flying at the episode limit: a lander that hovers.
-            "at_time_limit_per_seed": [round(x * eval_episodes) for x in pick(at_limit, part)],
-            "at_time_limit_median": float(np.median(pick(at_limit, part)) * eval_episodes),
+            "at_time_limit_per_seed": [round(x * eval_episodes) for x in _pick(at_limit, part)],
+            "at_time_limit_median": float(np.median(_pick(at_limit, part)) * eval_episodes),
             # How every evaluation episode ended (landed, crashed, asleep off the flag, time limit).
-            "endings_per_seed": {name: [round(x * eval_episodes) for x in pick(r, part)]
+            "endings_per_seed": {name: [round(x * eval_episodes) for x in _pick(r, part)]
                                  for name, r in endings.items()},
-            "crashed_median": float(np.median(pick(endings["crashed"], part)) * eval_episodes)
+            "crashed_median": float(np.median(_pick(endings["crashed"], part)) * eval_episodes)
             if endings else None,
-            "eval_return_median": float(np.median(pick(returns, part))),
-            "eval_return_mean": float(np.mean(pick(returns, part))),
-            "eval_return_per_seed": pick(returns, part),
-            "sampled_return_per_seed": None if sampled is None else pick(sampled[0], part),
+            "eval_return_median": float(np.median(_pick(returns, part))),
+            "eval_return_mean": float(np.mean(_pick(returns, part))),
+            "eval_return_per_seed": _pick(returns, part),
+            "sampled_return_per_seed": None if sampled is None else _pick(sampled[0], part),
             "sampled_return_median": None if sampled is None
-            else float(np.median(pick(sampled[0], part))),
+            else float(np.median(_pick(sampled[0], part))),
             "sampled_successes_per_seed": None if sampled is None or sampled[1] is None
-            else [round(x * eval_episodes) for x in pick(sampled[1], part)],
+            else [round(x * eval_episodes) for x in _pick(sampled[1], part)],
             "train_s_with_compile": summary["train_seconds"],
             "train_s_without_compile": summary["train_seconds"] - summary["compile_seconds"],
             # --keep-best: each seed's best training chunk's policy, on the same test episodes.
@@ -146,17 +149,15 @@ def best_policy_row(best, part, eval_episodes):
     """The `--keep-best` evaluation of one sweep member's seeds (None without it)."""
     if not best:
         return None
-    ok = best["eval_success_rate_per_seed"]
-    def pick(values):
-        return [values[r] for r in part]
-
-    returns = pick(best["eval_return_per_seed"])
-    return {"chunk_per_seed": pick(best["chunks"]),
-            "env_steps_per_seed": pick(best["env_steps_per_seed"]),
+    ok = None if best["eval_success_rate_per_seed"] is None \
+        else _pick(best["eval_success_rate_per_seed"], part)
+    returns = _pick(best["eval_return_per_seed"], part)
+    return {"chunk_per_seed": _pick(best["chunks"], part),
+            "env_steps_per_seed": _pick(best["env_steps_per_seed"], part),
             "successes_per_seed": None if ok is None
-            else [round(x * eval_episodes) for x in pick(ok)],
+            else [round(x * eval_episodes) for x in ok],
             "successes_median": None if ok is None
-            else float(np.median(pick(ok)) * eval_episodes),
+            else float(np.median(ok) * eval_episodes),
             "eval_return_per_seed": returns, "eval_return_median": float(np.median(returns))}
 
 
