@@ -173,8 +173,8 @@ README_MIN_SEEDS = 4  # fewer seeds are a probe, not a result
 
 def readme_table(all_records: list[tuple[str, dict]]) -> str:
     """The README's short table: per (algo, env), its newest record of the preset (no sweep
-    config, not a PBT population's best member nor a replayed schedule, at least 4 independent seeds), in the order of
-    the results page's families."""
+    config, not a PBT population's best member nor a replayed schedule, at least 4 independent
+    seeds), in the order of the results page's families."""
     newest: dict[tuple[str, str], dict] = {}
     for _, r in all_records:
         if (r.get("kind") == "throughput" or r.get("config") or r.get("pbt") or r.get("schedule")
