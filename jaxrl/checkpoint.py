@@ -6,8 +6,8 @@ name, flushed and fsynced, then renamed — so a crash mid-write leaves the prev
 the latest loadable one and never a half-written file under a checkpoint's name. PRNG keys are
 stored as their raw key data and rebuilt on restore, so a resumed run continues bit for bit.
 
-Deviation from the design's "orbax": flax's msgpack serialisation of the state pytree plus an
-atomic rename does all this in a few lines with no background threads; orbax's async writer
+Deviation from the design's "orbax": the leaves' raw bytes behind a small msgpack header (below)
+plus an atomic rename do all this in a few lines with no background threads; orbax's async writer
 brings more machinery than one process on one host needs. Sharded states (`jaxrl.sharding`) are
 gathered to host numpy first (a collective every process joins) and written by process 0 only,
 so a checkpoint restores onto any device or process count.
@@ -39,11 +39,15 @@ def _to_host(tree):
     return jax.tree.map(leaf, tree)
 
 
-# Format 3: the state's leaves keyed by their pytree path, so any pytree serialises (an env's
-# own state types too, e.g. Brax's), not only those flax knows, as a msgpack body with its
-# SHA-256 beside it: a flipped bit that still parses is caught on reading. Formats 2 (the same
-# body without the checksum) and 1 (flax state dicts) are still read.
-FORMAT = 3
+# Format 4: a magic line, the length of a msgpack header, the header (each leaf's pytree path,
+# dtype, shape and byte range; the SHA-256 of the data; the plain values), then the leaves' raw
+# bytes one after another. Keyed by pytree path, any pytree serialises (an env's own state
+# types too, e.g. Brax's); the checksum catches a flipped bit that still parses; and no part is
+# one msgpack object, whose 4 GiB limit a population's replay buffers pass (nor is the state
+# copied twice more on the host, as a nested msgpack body was). Formats 3 (one msgpack body
+# with its SHA-256 beside it), 2 (the body alone) and 1 (flax state dicts) are still read.
+FORMAT = 4
+MAGIC = b"jaxrl-checkpoint-4\n"
 
 
 class CheckpointError(ValueError):
@@ -51,10 +55,52 @@ class CheckpointError(ValueError):
     state. The message names the file and why, in one line."""
 
 
-def _pack(content: dict) -> bytes:
-    body = serialization.msgpack_serialize(content)
-    return serialization.msgpack_serialize(
-        {"format": FORMAT, "sha256": hashlib.sha256(body).hexdigest(), "body": body})
+def _raw_bytes(a: np.ndarray) -> memoryview:
+    """The bytes of a C-contiguous array, any dtype (bfloat16 and PRNG key data included)."""
+    return memoryview(a.reshape(-1).view(np.uint8))
+
+
+def _pack(leaves: dict, extra: dict | None = None) -> list:
+    """The pieces of a format-4 file, to be written in order: the state's arrays are not copied
+    into one buffer."""
+    index, blobs, offset, digest = [], [], 0, hashlib.sha256()
+    for key, x in leaves.items():
+        a = np.asarray(x, order="C")  # (ascontiguousarray would make a 0-d leaf 1-d)
+        blob = _raw_bytes(a)
+        digest.update(blob)
+        index.append([key, a.dtype.name, list(a.shape), offset, a.nbytes])
+        blobs.append(blob)
+        offset += a.nbytes
+    header = serialization.msgpack_serialize(
+        {"format": FORMAT, "leaves": index, "extra": extra or {}, "sha256": digest.hexdigest(),
+         "nbytes": offset})
+    return [MAGIC, len(header).to_bytes(8, "little"), header, *blobs]
+
+
+def _dtype(name: str) -> np.dtype:
+    return np.dtype(jax.numpy.dtype(name))  # jax's names cover bfloat16 and the float8s too
+
+
+def _unpack_v4(path: str, data: bytes) -> dict:
+    start = len(MAGIC) + 8
+    size = int.from_bytes(data[len(MAGIC):start], "little")
+    try:
+        header = serialization.msgpack_restore(data[start:start + size])
+    except Exception as e:
+        raise CheckpointError(f"{path} is not a readable checkpoint (its header is truncated or "
+                              f"corrupt: {type(e).__name__})") from None
+    body = memoryview(data)[start + size:]
+    if not isinstance(header, dict) or len(body) != header.get("nbytes"):
+        raise CheckpointError(f"{path} is truncated or corrupt ({len(body)} bytes of data, "
+                              f"{header.get('nbytes') if isinstance(header, dict) else '?'} "
+                              f"expected)")
+    if hashlib.sha256(body).hexdigest() != header.get("sha256"):
+        raise CheckpointError(f"{path} is corrupt (its checksum does not match)")
+    leaves = {}
+    for key, dtype, shape, offset, nbytes in header["leaves"]:
+        flat = np.frombuffer(data, dtype=np.uint8, count=nbytes, offset=start + size + offset)
+        leaves[key] = flat.view(_dtype(dtype)).reshape(shape)
+    return {"leaves": leaves, "extra": header["extra"]}
 
 
 def _unpack(path: str):
@@ -67,6 +113,8 @@ def _unpack(path: str):
         raise CheckpointError(f"{path} cannot be read: {e.strerror or e}") from None
     if not data:
         raise CheckpointError(f"{path} is empty")
+    if data.startswith(MAGIC):
+        return _unpack_v4(path, data)
     try:
         raw = serialization.msgpack_restore(data)
     except Exception as e:  # msgpack raises many kinds on truncated or random bytes
@@ -74,7 +122,7 @@ def _unpack(path: str):
                               f"{type(e).__name__})") from None
     if not isinstance(raw, dict):
         raise CheckpointError(f"{path} is not a checkpoint")
-    if raw.get("format") != FORMAT:
+    if raw.get("format") != 3:
         return raw  # formats 1 and 2
     body = raw.get("body")
     if not isinstance(body, bytes) or hashlib.sha256(body).hexdigest() != raw.get("sha256"):
@@ -98,15 +146,18 @@ def _from_leaves(template, leaves: dict, path: str):
     return jax.tree_util.tree_unflatten(treedef, [leaves[k] for k in keys])
 
 
-def _write(path: str, data: bytes, crash: bool = False) -> None:
-    """Write `data` to `path` atomically: a temporary file, flushed and fsynced, then renamed."""
+def _write(path: str, pieces: list, crash: bool = False) -> None:
+    """Write `pieces` (bytes-like, in order) to `path` atomically: a temporary file, flushed and
+    fsynced, then renamed."""
     tmp = path + ".tmp"
     with open(tmp, "wb") as f:
         if crash:  # fault injection (tests)
+            data = b"".join(pieces)
             f.write(data[: len(data) // 2])
             f.flush()
             os._exit(3)  # die mid-write, as a killed process would
-        f.write(data)
+        for piece in pieces:
+            f.write(piece)
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, path)
@@ -120,8 +171,8 @@ def save(directory: str, chunk: int, states, keep: int = 3) -> str:
     if jax.process_index() != 0:
         return path
     os.makedirs(directory, exist_ok=True)
-    data = _pack({"leaves": _leaves_by_path(host)})
-    _write(path, data, crash=os.environ.get("JAXRL_CRASH_IN_CHECKPOINT") == str(chunk))
+    _write(path, _pack(_leaves_by_path(host)),
+           crash=os.environ.get("JAXRL_CRASH_IN_CHECKPOINT") == str(chunk))
     for old in list_checkpoints(directory)[:-keep]:
         os.remove(old)
     return path
@@ -130,7 +181,7 @@ def save(directory: str, chunk: int, states, keep: int = 3) -> str:
 def save_tree(path: str, tree, extra: dict) -> None:
     """Write a host pytree of arrays (keyed by pytree path) and a dict of plain values to
     `path`, atomically (one file; a crash leaves the previous one)."""
-    _write(path, _pack({"leaves": _leaves_by_path(tree), "extra": extra}))
+    _write(path, _pack(_leaves_by_path(tree), extra))
 
 
 def load_tree(path: str, template) -> tuple[object, dict]:
