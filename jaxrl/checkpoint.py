@@ -146,21 +146,34 @@ def _from_leaves(template, leaves: dict, path: str):
     return jax.tree_util.tree_unflatten(treedef, [leaves[k] for k in keys])
 
 
+class CheckpointWriteError(RuntimeError):
+    """A checkpoint that could not be written (a full disk, a folder gone): the message names
+    the file and the system's reason in one line; no partial file is left behind."""
+
+
 def _write(path: str, pieces: list, crash: bool = False) -> None:
     """Write `pieces` (bytes-like, in order) to `path` atomically: a temporary file, flushed and
-    fsynced, then renamed."""
+    fsynced, then renamed. A CheckpointWriteError where the system refuses, with the temporary
+    file removed (a full disk keeps the space it had) and any earlier `path` untouched."""
     tmp = path + ".tmp"
-    with open(tmp, "wb") as f:
-        if crash:  # fault injection (tests)
-            data = b"".join(pieces)
-            f.write(data[: len(data) // 2])
+    try:
+        with open(tmp, "wb") as f:
+            if crash:  # fault injection (tests)
+                data = b"".join(pieces)
+                f.write(data[: len(data) // 2])
+                f.flush()
+                os._exit(3)  # die mid-write, as a killed process would
+            for piece in pieces:
+                f.write(piece)
             f.flush()
-            os._exit(3)  # die mid-write, as a killed process would
-        for piece in pieces:
-            f.write(piece)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except OSError as e:
+        try:
+            os.remove(tmp)
+        except OSError:
+            pass
+        raise CheckpointWriteError(f"cannot write {path}: {e.strerror or e}") from None
 
 
 def save(directory: str, chunk: int, states, keep: int = 3) -> str:

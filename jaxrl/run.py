@@ -554,8 +554,18 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
     stopped_early = start_chunk + chunks_run < num_chunks  # the time limit
     last_chunk = start_chunk + chunks_run - 1
     # The last chunk's checkpoint, outside the timing (a large replay buffer takes seconds).
+    # One that cannot be written (a full disk) loses no training: the states are evaluated and
+    # reported all the same, and the summary says which checkpoint is missing.
+    checkpoint_error = None
     if out_dir and chunks_run and not periodic(last_chunk):
-        save(last_chunk, states)
+        try:
+            save(last_chunk, states)
+        except checkpoint.CheckpointWriteError as e:
+            checkpoint_error = str(e)
+            import sys
+
+            print(f"jaxrl: {e}; the trained states are evaluated all the same, but --resume "
+                  f"would continue from the checkpoint before", file=sys.stderr)
     if stopper and stopper() and stopped_early:
         raise Interrupted(last_chunk + 1, num_chunks, out_dir, stopper.signum)
     steps_per_seed = (start_chunk + chunks_run) * trainer.steps_per_chunk
@@ -586,6 +596,8 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
             round(float(x), 4) for x in (~np.asarray(result.terminated, bool)).mean(axis=1)],
         **training_success.summary(),
     }
+    if checkpoint_error:
+        summary["checkpoint_error"] = checkpoint_error
     summary["best_policy"], best_params = best_policy_summary(
         run, algo, env, env_params, states, best, eval_key) if best else (None, None)
     if run.sweep:

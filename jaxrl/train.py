@@ -138,7 +138,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if not extra["resume"] and main_process:
         write_config(out_dir, run, algo_cfg)
-    from jaxrl.checkpoint import CheckpointError, DiskSpaceError
+    from jaxrl.checkpoint import CheckpointError, CheckpointWriteError, DiskSpaceError
 
     try:
         summary = train(run, algo_cfg, quiet=extra["quiet"], out_dir=out_dir,
@@ -157,6 +157,10 @@ def main(argv: list[str] | None = None) -> int:
     except CheckpointError as e:
         print(f"jaxrl.train: error: {e}", file=sys.stderr)
         return 2
+    except CheckpointWriteError as e:  # a checkpoint inside the run: the ones before it stand
+        print(f"jaxrl.train: error: {e}; once it can be written, continue with: "
+              f"python -m jaxrl.train --resume {out_dir}", file=sys.stderr)
+        return 1
     except DoesNotFit as e:  # found before the first chunk: leave no run folder behind
         if not extra["resume"]:
             import shutil

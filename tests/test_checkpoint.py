@@ -88,3 +88,62 @@ def test_save_tree_keeps_its_plain_values(tmp_path):
     back, got = checkpoint.load_tree(path, tree)
     assert got == extra and (back["params"] == tree["params"]).all()
     assert os.listdir(tmp_path) == ["best.msgpack"]  # no temporary file left
+
+
+def _disk_full(monkeypatch):
+    def fsync(fd):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(checkpoint.os, "fsync", fsync)
+
+
+def test_a_refused_write_names_the_file_and_leaves_the_one_before(tmp_path, monkeypatch):
+    state = _state()
+    first = checkpoint.save(str(tmp_path), 0, state)
+    before = open(first, "rb").read()
+    _disk_full(monkeypatch)
+    with pytest.raises(checkpoint.CheckpointWriteError) as e:
+        checkpoint.save(str(tmp_path), 1, state)
+    assert str(e.value) == (f"cannot write {tmp_path}/ckpt_0000001.msgpack: "
+                            "No space left on device")
+    assert sorted(os.listdir(tmp_path)) == ["ckpt_0000000.msgpack"]  # no temporary file
+    assert open(first, "rb").read() == before
+
+
+ARGV = ["--algo", "a2c", "--total-steps", "2560", "--chunk-updates", "10", "--eval-episodes", "2",
+        "--quiet"]
+
+
+def test_a_last_checkpoint_that_cannot_be_written_still_evaluates_and_reports(
+        tmp_path, monkeypatch, capsys):
+    """The run's end: the training is not lost with its checkpoint, the summary says which one
+    is missing, and the line on stderr says so."""
+    import json
+
+    from jaxrl.train import main
+
+    run = tmp_path / "run"
+    _disk_full(monkeypatch)
+    assert main([*ARGV, "--checkpoint-every", "0", "--out", str(run)]) == 0
+    err = capsys.readouterr().err
+    want = f"cannot write {run}/checkpoints/ckpt_0000001.msgpack: No space left on device"
+    assert f"jaxrl: {want}; the trained states are evaluated all the same" in err, err
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["checkpoint_error"] == want
+    assert len(summary["eval_return_per_seed"]) == 1
+    assert os.listdir(run / "checkpoints") == []
+
+
+def test_a_checkpoint_inside_the_run_that_cannot_be_written_is_one_line_and_exit_1(
+        tmp_path, monkeypatch, capsys):
+    from jaxrl.train import main
+
+    run = tmp_path / "run"
+    _disk_full(monkeypatch)
+    assert main([*ARGV, "--checkpoint-every", "1", "--out", str(run)]) == 1
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    assert err.strip().splitlines()[-1] == (
+        f"jaxrl.train: error: cannot write {run}/checkpoints/ckpt_0000000.msgpack: No space "
+        f"left on device; once it can be written, continue with: python -m jaxrl.train "
+        f"--resume {run}"), err
