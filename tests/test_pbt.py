@@ -5,7 +5,8 @@ a grid misses on CartPole, and its best member's schedule replayed as fixed sett
 import json
 import math
 import os
-import shutil
+import subprocess
+import sys
 
 import jax
 import numpy as np
@@ -133,11 +134,22 @@ def test_a_pbt_run_compiles_once_and_resumes_bit_for_bit(tmp_path, capsys):
     ckpts = checkpoint.list_checkpoints(str(base / "checkpoints"))
     with open(ckpts[-1], "rb") as f:
         final = f.read()
+    # The same run in a process that dies, as a killed one does (os._exit: no cleanup), while
+    # writing the checkpoint of chunk 23, an exploit's chunk: its population's host state is
+    # already on disk, its checkpoint is not, so the resume must take chunk 22's of both.
     cut = tmp_path / "cut"
-    shutil.copytree(base, cut)
-    for path in checkpoint.list_checkpoints(str(cut / "checkpoints"))[13:]:
-        os.remove(path)  # killed after chunk 22 (of 10..29 kept), mid-interval
-    os.remove(cut / "pbt.csv")
+    script = ("import pathlib, sys; sys.path.insert(0, sys.argv[1]); import test_pbt; "
+              "from jaxrl.agents import a2c; from jaxrl.run import train; "
+              "run, _ = test_pbt._run(pathlib.Path(sys.argv[2]), 'cut'); "
+              "train(run, a2c.A2CConfig(num_envs=8, rollout_len=8, normalize_rewards=True), "
+              "out_dir=sys.argv[2] + '/cut')")
+    died = subprocess.run([sys.executable, "-c", script, os.path.dirname(__file__),
+                           str(tmp_path)], env=dict(os.environ, JAXRL_CRASH_IN_CHECKPOINT="23"),
+                          capture_output=True, text=True, timeout=300)
+    assert died.returncode == 3, died.stderr  # died mid-write of checkpoint 23
+    ckpt_dir = str(cut / "checkpoints")
+    assert checkpoint.chunk_of(checkpoint.list_checkpoints(ckpt_dir)[-1]) == 22
+    assert os.path.exists(pbt.PBT.sidecar(ckpt_dir, 23))
     train(run, cfg, out_dir=str(cut), resume=True)
     with open(checkpoint.list_checkpoints(str(cut / "checkpoints"))[-1], "rb") as f:
         assert f.read() == final
