@@ -405,11 +405,16 @@ class Schedule:
         try:
             with open(path) as f:
                 data = json.load(f)
-            segments = data["schedule"] if isinstance(data, dict) else data
-            assert isinstance(segments, list) and all("from_chunk" in s for s in segments)
-        except (OSError, ValueError, KeyError, AssertionError, TypeError):
+        except OSError as e:
+            raise PBTError(f"cannot read --pbt-schedule {path}: {e.strerror or e}") from None
+        except ValueError:
+            data = None
+        segments = data.get("schedule") if isinstance(data, dict) else data
+        if not (isinstance(segments, list) and segments
+                and all(isinstance(s, dict) and isinstance(s.get("from_chunk"), int)
+                        for s in segments)):
             raise PBTError(f"--pbt-schedule {path}: not a PBT schedule (a pbt_schedule.json "
-                           "of a --pbt run)") from None
+                           "of a --pbt run)")
         return cls(segments)
 
     def initial(self) -> dict:

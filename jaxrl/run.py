@@ -148,6 +148,24 @@ def compile_cache_dir() -> str:
     return os.path.join(base, "jaxrl", "xla")
 
 
+def _cpu_only() -> bool:
+    """Whether this process can only run on the CPU: JAX_PLATFORMS says "cpu", or no jax
+    plugin (CUDA, ROCm, TPU) is installed. Found without starting a backend."""
+    platforms = os.environ.get("JAX_PLATFORMS", "")
+    if platforms:
+        return platforms.strip().lower() == "cpu"
+    import importlib.metadata
+    import importlib.util
+
+    if importlib.metadata.entry_points(group="jax_plugins"):
+        return False
+    try:
+        return importlib.util.find_spec("jax_plugins") is None and \
+            importlib.util.find_spec("libtpu") is None
+    except (ImportError, ValueError):
+        return False
+
+
 def enable_compile_cache(directory: str | None = None) -> str | None:
     """JAX's persistent compilation cache in `directory` (default `compile_cache_dir()`): a
     program compiled once (for at least a second) is loaded by every later run that builds the
@@ -165,9 +183,19 @@ def enable_compile_cache(directory: str | None = None) -> str | None:
     except OSError:
         return None
     if "JAX_LOGGING_LEVEL" not in os.environ:
-        # A cache hit on the CPU logs a C++ warning per program ("Assume version compatibility")
-        # that says nothing to a user of the CLI, which is what calls this.
-        jax.config.update("jax_logging_level", "ERROR")
+        # A cache hit on the CPU logs C++ lines per program that say nothing to a user of the
+        # CLI, which is what calls this: a warning ("Assume version compatibility") on some
+        # jaxlibs, on others an error-level page comparing the compile machine's features with
+        # the host's, which on the same machine differ only in LLVM tuning flags
+        # (+prefer-no-gather). In a process that can only run on the CPU, C++ logging is kept
+        # to fatal messages; jax's Python loggers stay at ERROR either way.
+        cpu_only = _cpu_only()
+        jax.config.update("jax_logging_level", "CRITICAL" if cpu_only else "ERROR")
+        if cpu_only:
+            import logging
+
+            for name in ("jax", "jaxlib"):
+                logging.getLogger(name).setLevel(logging.ERROR)
     jax.config.update("jax_compilation_cache_dir", directory)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
     return directory

@@ -159,6 +159,8 @@ BAD = [
     ["--env-param", "max_steps_in_episode=1.5"],
     ["--lr", "-1e-3"],  # a negative number after its flag: the value, out of range
     ["--num-seed", "2"],  # no abbreviations: --num-seed is not --num-seeds
+    ["--pbt-schedule", "/nonexistent/pbt_schedule.json"],
+    ["--pbt-schedule", "README.md"],  # a file, not a schedule
 ]
 
 
@@ -240,7 +242,10 @@ def test_a_second_run_loads_its_programs_from_the_compile_cache(tmp_path):
     nothing new (the cache holds the same files after it) and ends in the same state;
     --no-compile-cache neither reads nor fills it."""
     cache = tmp_path / "cache"
-    env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_COMPILATION_CACHE")}
+    # The user's environment: without the suite's quiet C++ logging (conftest.py), which would
+    # hide what a cache hit prints.
+    env = {k: v for k, v in os.environ.items()
+           if not k.startswith("JAX_COMPILATION_CACHE") and k != "TF_CPP_MIN_LOG_LEVEL"}
     env.update(JAXRL_CACHE_DIR=str(cache), PYTHONPATH=ROOT)
     args = ["--quiet", "--algo", "a2c", "--total-steps", "4096", "--eval-episodes", "2"]
 
@@ -249,7 +254,9 @@ def test_a_second_run_loads_its_programs_from_the_compile_cache(tmp_path):
                             str(tmp_path / out)], env=env, capture_output=True, text=True,
                            timeout=300)
         assert p.returncode == 0, p.stderr
-        assert "W1" not in p.stderr and "Traceback" not in p.stderr, p.stderr  # no C++ chatter
+        assert "Traceback" not in p.stderr, p.stderr
+        chatter = re.findall(r"^[IWEF]\d{4} .{0,120}", p.stderr, re.M)  # C++ log lines
+        assert not chatter, chatter
         return sorted(os.listdir(cache)) if cache.exists() else []
 
     assert run("nocache", "--no-compile-cache") == []
