@@ -40,7 +40,7 @@ def main(argv=None) -> int:
     from jaxrl.best import FILE as BEST_FILE
     from jaxrl.best import or_final
     from jaxrl.flags import OneLineParser, parse_args
-    from jaxrl.run import evaluate_policy, restore_states, setup
+    from jaxrl.run import check_writable, evaluate_policy, restore_states, setup
 
     p = OneLineParser(  # a bad flag is one "jaxrl.evaluate: error:" line and exit 2, as jaxrl.train's
         prog="python -m jaxrl.evaluate", allow_abbrev=False,
@@ -77,6 +77,11 @@ def main(argv=None) -> int:
             if getattr(args, flag) <= 0:
                 raise ConfigError(f"--{flag.replace('_', '-')} must be positive, got "
                                   f"{getattr(args, flag)}")
+        if args.gif and not args.no_gif:
+            if os.path.isdir(args.gif):
+                raise ConfigError(f"--gif {args.gif} is a folder; give the GIF's file path "
+                                  f"(such as {os.path.join(args.gif, 'episode.gif')})")
+            check_writable(args.gif)
         saved = checkpoint.list_checkpoints(os.path.join(args.run_dir, "checkpoints"))
         if not saved:
             raise ConfigError(f"{args.run_dir}: no checkpoint in checkpoints/ to evaluate")

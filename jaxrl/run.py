@@ -65,14 +65,22 @@ def prepare_out_dir(run: RunConfig) -> str:
             raise ConfigError(f"{out} holds a run that stopped before its first checkpoint: "
                               f"--resume {out} starts it again, or choose another --out")
         raise ConfigError(f"{out} already holds a run; choose another --out")
-    probe = os.path.abspath(out)
+    check_writable(out)
+    return out
+
+
+def check_writable(path: str) -> None:
+    """A ConfigError, in one line, where `path` (a folder or file to be made, with any missing
+    folders above it) cannot be written: under a file, on a kernel filesystem, or refused by
+    the system (a read-only mount, a full disk), found by writing a probe file."""
+    probe = os.path.abspath(path)
     while not os.path.exists(probe):
         probe = os.path.dirname(probe)
     if not os.path.isdir(probe):
-        raise ConfigError(f"cannot write to {out}: {probe} is a file")
+        raise ConfigError(f"cannot write to {path}: {probe} is a file")
     real = os.path.realpath(probe)
     if any(real == v or real.startswith(v + "/") for v in VIRTUAL_FILESYSTEMS):
-        raise ConfigError(f"cannot write to {out}: {real} is on a virtual filesystem")
+        raise ConfigError(f"cannot write to {path}: {real} is on a virtual filesystem")
     try:  # what os.access cannot see: a read-only mount, a full or virtual filesystem
         import tempfile
 
@@ -80,8 +88,7 @@ def prepare_out_dir(run: RunConfig) -> str:
         os.close(fd)
         os.remove(tmp)
     except OSError as e:
-        raise ConfigError(f"cannot write to {out}: {probe}: {e.strerror or e}") from None
-    return out
+        raise ConfigError(f"cannot write to {path}: {probe}: {e.strerror or e}") from None
 
 
 # Kernel filesystems where files are not data: a run folder there cannot work.

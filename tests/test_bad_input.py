@@ -174,7 +174,7 @@ def evaluate_argv(draw):
     argv = [draw(st.sampled_from(["RUN", "RUN", "RUN", "/nonexistent/run", "FILE"]))]
     flags = {"--episodes": EVAL_INTS, "--seed-index": EVAL_INTS, "--fps": EVAL_INTS,
              "--max-frames": EVAL_INTS, "--gif-episodes": EVAL_INTS, "--gif": st.sampled_from(
-                 ["/proc/x.gif", "GIF"]), "--no-gif": st.none(), "--sampled": st.none(),
+                 ["/proc/x.gif", "GIF", "RUN"]), "--no-gif": st.none(), "--sampled": st.none(),
              "--best": st.none(), "--no-compile-cache": st.none(),
              "--bogus": st.none(), "--episode": EVAL_INTS}
     for flag in draw(st.lists(st.sampled_from(sorted(flags)), max_size=4, unique=True)):
@@ -206,3 +206,20 @@ def test_generated_evaluate_argv_start_or_give_one_error_line(argv, run_folder,
         return
     _check_error(rc, err, "jaxrl.evaluate", argv)
     assert _listing(root) == before and _listing(run_folder) == before_run, (argv, "wrote")
+
+
+def test_a_gif_path_that_cannot_be_written_is_refused_before_any_episode(run_folder, capsys,
+                                                                          monkeypatch):
+    """Once a traceback after the evaluation's episodes (the GIF's temporary file beside it)."""
+    from jaxrl import evaluate, run
+
+    def started(*args, **kwargs):
+        raise AssertionError("the episodes ran before the --gif path was checked")
+
+    monkeypatch.setattr(run, "evaluate_policy", started)
+    for gif, want in [("/proc/x.gif", "cannot write to /proc/x.gif: /proc is on a virtual "
+                                      "filesystem"),
+                      (run_folder, f"--gif {run_folder} is a folder; give the GIF's file path "
+                                   f"(such as {os.path.join(run_folder, 'episode.gif')})")]:
+        assert evaluate.main([run_folder, "--gif", gif]) == 2
+        assert capsys.readouterr().err == f"jaxrl.evaluate: error: {want}\n"
