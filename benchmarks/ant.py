@@ -26,7 +26,7 @@ sys.path.insert(0, os.path.dirname(HERE))
 sys.path.insert(0, HERE)
 sys.path.insert(0, os.path.join(HERE, "peers"))
 
-from common import STOCHASTIC, sampled_eval, write_json  # noqa: E402
+from common import STOCHASTIC, run_script, sampled_eval, write_json  # noqa: E402
 import records  # noqa: E402
 
 import jax  # noqa: E402
@@ -123,6 +123,9 @@ def train_ours(algo: str, steps: int, out: str | None, seeds: int, extra: list[s
                       for h in history if "episode_return" in h.metrics]}
 
 
+PARTS = ("adapter", "ppo", "a2c", "ddpg", "td3", "sac", "brax")
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--parts", default="adapter,ppo,brax")
@@ -147,6 +150,12 @@ def main(argv=None):
         if flag in OWN_FLAGS:
             p.error(f"{flag} in --extra would be overridden: use {OWN_FLAGS[flag]}")
     parts = args.parts.split(",")
+    unknown = [x for x in parts if x not in PARTS]
+    if unknown:
+        p.error(f"unknown part {unknown[0]!r}; choose from {', '.join(PARTS)}")
+    for flag in ("envs", "adapter_steps", "steps", "seeds", "brax_steps", "brax_evals"):
+        if getattr(args, flag) <= 0:
+            p.error(f"--{flag.replace('_', '-')} must be positive, got {getattr(args, flag)}")
     results = {"device": jax.devices()[0].device_kind, "date": time.strftime("%Y-%m-%d"),
                "args": vars(args)}
     if "adapter" in parts:
@@ -186,4 +195,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

@@ -32,7 +32,7 @@ ROOT = os.path.dirname(HERE)
 sys.path.insert(0, ROOT)
 sys.path.insert(0, HERE)
 
-from common import write_json  # noqa: E402
+from common import run_script, write_json  # noqa: E402
 
 # Mean episode reward: the report we build on (DQN), and Mnih et al. 2015 (Nature DQN, 50M frames).
 REFERENCE = {"Pong": (7.0, 18.9), "Breakout": (35.0, 401.0), "Enduro": (160.0, 302.0)}
@@ -271,4 +271,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

@@ -21,7 +21,7 @@ import time
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from common import STOCHASTIC, sampled_eval, write_json  # noqa: E402
+from common import STOCHASTIC, run_script, sampled_eval, write_json  # noqa: E402
 import records  # noqa: E402
 
 import jax
@@ -143,4 +143,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

@@ -124,3 +124,35 @@ def plot_throughput(rows: list[dict], path: str | None, title: str) -> None:
     fig.savefig(tmp, dpi=120)
     plt.close(fig)
     os.replace(tmp, path)
+
+
+def run_script(main: Callable, argv: list[str] | None = None, prog: str | None = None):
+    """Run a benchmark script's `main(argv)` as its command: an input the trainer refuses (a
+    bad flag value in --extra, a run that does not fit, a bad --pbt-schedule) ends as one line
+    named after the script with exit code 2, as argparse's own errors do, not as a traceback."""
+    from jaxrl.checkpoint import CheckpointError, DiskSpaceError
+    from jaxrl.config import ConfigError
+    from jaxrl.pbt import PBTError
+    from jaxrl.run import DoesNotFit
+
+    prog = prog or os.path.basename(sys.argv[0])
+    try:
+        return main(argv)
+    except (ConfigError, PBTError, CheckpointError, DiskSpaceError, DoesNotFit) as e:
+        print(f"{prog}: error: {e}", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
+def int_list(text: str) -> list[int]:
+    """An argparse type: comma-separated positive integers ("4096,16384")."""
+    import argparse
+
+    try:
+        values = [int(x) for x in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expects comma-separated integers, got {text!r}") \
+            from None
+    if not values or min(values) <= 0:
+        raise argparse.ArgumentTypeError(f"expects positive integers, got {text!r}")
+    return values
+

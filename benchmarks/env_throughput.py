@@ -22,7 +22,7 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from common import plot_throughput, stub_seaborn, write_json  # noqa: E402
+from common import plot_throughput, run_script, stub_seaborn, write_json  # noqa: E402
 
 import records  # noqa: E402
 
@@ -235,4 +235,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

@@ -21,7 +21,7 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from common import write_json  # noqa: E402
+from common import int_list, run_script, write_json  # noqa: E402
 
 import jax
 import jax.numpy as jnp
@@ -64,7 +64,8 @@ def bench(env_id, mode, num_envs, num_steps):
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--envs", default="LunarLander-v3,LunarLanderContinuous-v3")
-    p.add_argument("--batches", default="4096,16384,65536")
+    p.add_argument("--batches", type=int_list, default="4096,16384,65536",
+                   help="env batch sizes, comma-separated")
     p.add_argument("--modes", default=",".join(MODES))
     p.add_argument("--steps", type=int, default=100, help="scan length per measurement")
     p.add_argument("--gym-steps", type=int, default=20000)
@@ -72,7 +73,7 @@ def main(argv=None):
     p.add_argument("--quick", action="store_true")
     args = p.parse_args(argv)
     if args.quick:
-        args.batches, args.steps, args.gym_steps, args.modes = "64", 10, 300, "30/10"
+        args.batches, args.steps, args.gym_steps, args.modes = [64], 10, 300, "30/10"
     device = jax.devices()[0].device_kind
     cores = os.cpu_count() or 1
     print(f"device: {device}; {args.steps} auto-resetting steps per scan; gymnasium vector over "
@@ -89,7 +90,7 @@ def main(argv=None):
         print(f"{'env':<26}{'mode':>7}{'envs':>8}{'steps/s':>11}{'x single':>10}{'x vector':>10}"
               f"{'compile s':>10}{'finite':>7}")
         for mode in args.modes.split(","):
-            for n in map(int, args.batches.split(",")):
+            for n in args.batches:
                 ours = bench(env_id, mode, n, args.steps)
                 r1 = ours["steps_per_s"] / gym1["steps_per_s"] if gym1 else None
                 rv = ours["steps_per_s"] / gymv["steps_per_s"] if gymv else None
@@ -103,4 +104,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

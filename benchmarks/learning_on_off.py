@@ -34,7 +34,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 sys.path.insert(0, HERE)
 
-from common import load_run, write_json  # noqa: E402
+from common import load_run, run_script, write_json  # noqa: E402
 
 # The hyper-parameters that are learning rates, in every agent's config.
 RATES = ("lr", "actor_lr", "critic_lr")
@@ -183,4 +183,4 @@ def main(argv=None) -> dict:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

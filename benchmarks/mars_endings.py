@@ -33,7 +33,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 sys.path.insert(0, os.path.dirname(HERE))
 
-from common import write_json  # noqa: E402
+from common import run_script, write_json  # noqa: E402
 from mars_rest import load, run_parser  # noqa: E402
 
 CRASH_PLACES = ("tipped_on_pad", "hard_landing_on_pad", "on_terrain", "out_of_frame")
@@ -189,4 +189,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

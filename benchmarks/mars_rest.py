@@ -27,7 +27,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 sys.path.insert(0, HERE)
 
-from common import load_run, write_json  # noqa: E402
+from common import load_run, run_script, write_json  # noqa: E402
 
 
 def run_parser(doc: str, episodes: int, key: int) -> argparse.ArgumentParser:
@@ -207,4 +207,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

@@ -28,7 +28,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 sys.path.insert(0, HERE)
 
-from common import write_json  # noqa: E402
+from common import int_list, run_script, write_json  # noqa: E402
 
 import jax  # noqa: E402
 from lander_throughput import MODES, _run  # noqa: E402
@@ -130,22 +130,22 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--env", default="LunarLander-v3")
     p.add_argument("--mode", default="180/60", choices=list(MODES))
-    p.add_argument("--batches", default="256,65536")
+    p.add_argument("--batches", type=int_list, default="256,65536",
+                   help="env batch sizes, comma-separated")
     p.add_argument("--steps", type=int, default=20)
     p.add_argument("--trace-dir", default=None, help="keep the traces here (default: a temp dir)")
     p.add_argument("--json", default=None)
     p.add_argument("--quick", action="store_true", help="CPU smoke run: 16 and 64 envs, 10 steps")
     args = p.parse_args(argv)
     if args.quick:  # 64 envs x 10 steps is also lander_throughput's quick run: one compile less
-        args.batches, args.steps, args.mode = "16,64", 10, "30/10"
+        args.batches, args.steps, args.mode = [16, 64], 10, "30/10"
     device = jax.devices()[0].device_kind
     print(f"device: {device}; {args.env}, solver {args.mode}, {args.steps} steps per scan")
     # Without --trace-dir the traces are read, summarised and removed.
     with contextlib.ExitStack() as stack:
         trace_dir = args.trace_dir or stack.enter_context(
             tempfile.TemporaryDirectory(prefix="jaxrl_profile_"))
-        rows = [profile(args.env, args.mode, int(n), args.steps, trace_dir)
-                for n in args.batches.split(",")]
+        rows = [profile(args.env, args.mode, n, args.steps, trace_dir) for n in args.batches]
     for r in rows:
         print(f"\n{r['num_envs']} envs: {r['steps_per_s']:.3g} steps/s, {r['us_per_step']:.0f} us "
               f"per step; {r['kernels_per_step']:.0f} device events per step, mean "
@@ -169,4 +169,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

@@ -26,7 +26,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 sys.path.insert(0, HERE)
 
-from common import write_json  # noqa: E402
+from common import run_script, write_json  # noqa: E402
 
 # This process and rejax's each take a share of the GPU's memory: JAX's default (75% each,
 # preallocated) would leave the second one short.
@@ -197,4 +197,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

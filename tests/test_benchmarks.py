@@ -412,3 +412,38 @@ def test_ant_names_a_pbt_runs_best_members(monkeypatch, capsys):
     assert "(PBT: each seed's best member is run [1])" in capsys.readouterr().out
     summary.pop("pbt")
     assert ant.main(["--parts", "ddpg", "--results", ""])["ddpg"]["pbt_best_run_per_seed"] is None
+
+
+def test_bad_script_inputs_are_one_line_and_exit_2_before_any_work(capsys, monkeypatch):
+    """What once ran the default parts for minutes before failing (ant.py --seeds 0), did
+    nothing and exited 0 (ant.py --parts nope), or ended in a traceback (landers.py with a value
+    the trainer refuses in --extra, lander_throughput.py --batches abc)."""
+    import ant
+    import lander_throughput
+    import landers
+    import pytest
+    from common import run_script
+
+    def no_work(*args, **kwargs):
+        raise AssertionError("work started before the inputs were checked")
+
+    monkeypatch.setattr(ant, "adapter", no_work)
+    monkeypatch.setattr(lander_throughput, "bench_gymnasium", no_work)
+    cases = [
+        (ant.main, ["--parts", "nope"], "ant.py", "unknown part 'nope'; choose from adapter, ppo, "
+                                                  "a2c, ddpg, td3, sac, brax"),
+        (ant.main, ["--seeds", "0"], "ant.py", "--seeds must be positive, got 0"),
+        (landers.main, ["--seeds", "0", "--results", ""], "landers.py",
+         "--seeds must be positive, got 0"),
+        (landers.main, ["--quick", "--extra=--lr=-1"], "landers.py", "--lr must be > 0, got -1.0"),
+        (lander_throughput.main, ["--batches", "abc"], "lander_throughput.py",
+         "argument --batches: expects comma-separated integers, got 'abc'"),
+    ]
+    for main, argv, prog, want in cases:
+        monkeypatch.setattr("sys.argv", [prog])
+        with pytest.raises(SystemExit) as e:
+            run_script(main, argv)
+        assert e.value.code == 2, argv
+        err = capsys.readouterr().err.strip().splitlines()
+        assert err[-1] == f"{prog}: error: {want}", (argv, err)
+        assert "Traceback" not in "\n".join(err)
