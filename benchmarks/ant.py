@@ -123,7 +123,8 @@ def train_ours(algo: str, steps: int, out: str | None, seeds: int, extra: list[s
                       for h in history if "episode_return" in h.metrics]}
 
 
-PARTS = ("adapter", "ppo", "a2c", "ddpg", "td3", "sac", "brax")
+TRAINED = ("ppo", "a2c", "ddpg", "td3", "sac")  # our agents, trained on the Ant
+PARTS = ("adapter", *TRAINED, "brax")
 
 
 def main(argv=None):
@@ -167,7 +168,7 @@ def main(argv=None):
               f" brax bare {r['brax_bare']['steps_per_s']:.3g} "
               f"(ratio {r.get('ratio_vs_bare', 0):.2f})", flush=True)
         write_json(args.json, results)
-    for algo in ("ppo", "a2c", "ddpg", "td3", "sac"):
+    for algo in TRAINED:
         if algo in parts:
             r = train_ours(algo, args.steps, args.out, args.seeds, args.extra.split(),
                            quiet=args.quiet, results=args.results, note=args.note)
