@@ -26,7 +26,7 @@ sys.path.insert(0, os.path.dirname(HERE))
 sys.path.insert(0, HERE)
 sys.path.insert(0, os.path.join(HERE, "peers"))
 
-from common import STOCHASTIC, run_script, sampled_eval, write_json  # noqa: E402
+from common import STOCHASTIC, require_positive, run_script, sampled_eval, write_json  # noqa: E402
 import records  # noqa: E402
 
 import jax  # noqa: E402
@@ -154,9 +154,7 @@ def main(argv=None):
     unknown = [x for x in parts if x not in PARTS]
     if unknown:
         p.error(f"unknown part {unknown[0]!r}; choose from {', '.join(PARTS)}")
-    for flag in ("envs", "adapter_steps", "steps", "seeds", "brax_steps", "brax_evals"):
-        if getattr(args, flag) <= 0:
-            p.error(f"--{flag.replace('_', '-')} must be positive, got {getattr(args, flag)}")
+    require_positive(p, args, "envs", "adapter_steps", "steps", "seeds", "brax_steps", "brax_evals")
     results = {"device": jax.devices()[0].device_kind, "date": time.strftime("%Y-%m-%d"),
                "args": vars(args)}
     if "adapter" in parts:

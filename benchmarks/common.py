@@ -156,3 +156,11 @@ def int_list(text: str) -> list[int]:
         raise argparse.ArgumentTypeError(f"expects positive integers, got {text!r}")
     return values
 
+
+def require_positive(parser, args, *names: str) -> None:
+    """argparse's one-line error (exit 2) for the first of `names` (dest names) that is not
+    positive, before any work."""
+    for name in names:
+        if getattr(args, name) <= 0:
+            parser.error(f"--{name.replace('_', '-')} must be positive, got {getattr(args, name)}")
+

@@ -35,7 +35,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 sys.path.insert(0, HERE)
 
-from common import STOCHASTIC, run_script, sampled_eval, write_json  # noqa: E402
+from common import STOCHASTIC, require_positive, run_script, sampled_eval, write_json  # noqa: E402
 import records  # noqa: E402
 
 import jax  # noqa: E402
@@ -236,9 +236,7 @@ def main(argv=None):
         if bad:
             p.error(f"unknown run {':'.join(bad[0])!r}; choose from: "
                     + ", ".join(f"{a}:{e}" for a, e in RUNS))
-    for flag in ("seeds", "eval_episodes", "gif_episodes"):
-        if getattr(args, flag) <= 0:
-            p.error(f"--{flag.replace('_', '-')} must be positive, got {getattr(args, flag)}")
+    require_positive(p, args, "seeds", "eval_episodes", "gif_episodes")
     extra = args.extra.split()
     if args.results is None:
         args.results = "" if args.quick else records.default_path(__file__)
