@@ -56,14 +56,15 @@ LunarLanderContinuous-v3:
     learning_starts: 10000
     hidden: [400, 300]
     exploration_noise: 0.1
-  # rl-zoo's settings; a starting point, measured only starved (23.8k steps a seed on a GPU
-  # shared with three programs: -96.9).
+  # rl-zoo's replay ratio (each transition drawn ~256 times) at a GPU's scale: 32 envs, a
+  # minibatch of 1,024 and 8 gradient steps per update, so 5 minutes hold ~150k gradient steps
+  # (rl-zoo's 16 steps of 256 per update of 16 envs did not end within 350 s on an H200).
   sac:
-    total_steps: 500000
-    num_envs: 16
-    gradient_steps: 16
-    batch_size: 256
-    buffer_size: 300000
+    total_steps: 600000
+    num_envs: 32
+    gradient_steps: 8
+    batch_size: 1024
+    buffer_size: 600000
     learning_starts: 10000
     hidden: [400, 300]
     actor_lr: 0.00073
