@@ -56,11 +56,11 @@ LunarLanderContinuous-v3:
     learning_starts: 10000
     hidden: [400, 300]
     exploration_noise: 0.1
-  # rl-zoo's replay ratio (each transition drawn ~256 times) at a GPU's scale: 32 envs, a
-  # minibatch of 1,024 and 8 gradient steps per update, so 5 minutes hold ~150k gradient steps
-  # (rl-zoo's 16 steps of 256 per update of 16 envs did not end within 350 s on an H200).
-  # Measured on an H100 (8 seeds, 286k steps a seed in 264 s with compile): greedy 170.5
-  # [74.6, 260.0], still rising; its gradient steps bound it (docs/results.md).
+  # rl-zoo's replay ratio (each transition drawn ~256 times) with a GPU's batch: 32 envs, a
+  # minibatch of 1,024 and 8 gradient steps per update (rl-zoo's 16 steps of 256 per update of
+  # 16 envs did not end within 350 s on an H200). Measured on an H100 (8 seeds, 286k steps a
+  # seed in 264 s with compile, 21 ms an update): greedy 170.5 [74.6, 260.0], still rising
+  # (docs/results.md).
   sac:
     total_steps: 600000
     num_envs: 32
