@@ -46,8 +46,8 @@ brax-ant:
   # per-env noise std in [0.001, 0.4]. Measured (4 seeds, greedy median [min, max], wall-clock
   # with compile): SAC alone on an H100, 7,024 [5,681, 7,780] at 18.0M steps a seed in 466 s
   # (1.78e5 steps/s); DDPG alone on an H200, 5,129 [4,150, 6,093] at 31.9M in 468 s (3.17e5
-  # steps/s); TD3 alone on an H200 in a 130-s run, 1,741 [582, 2,985] at 4.9M (2.6e5 steps/s
-  # once compiled). Each was still rising at its limit (docs/results.md).
+  # steps/s); TD3 alone on an H200, 7,162 [2,675, 7,738] at 26.0M in 469 s (2.61e5 steps/s).
+  # Each was still rising at its limit (docs/results.md).
   ddpg:
     total_steps: 50000000
     num_envs: 1024
