@@ -18,7 +18,10 @@ For each ending it also gives the median state at touchdown, the first step with
 ground: how far from the flag (in landing zones), how fast sideways and down (m/s) and how
 tilted (radians). A policy that lands by sliding in shows a fast sideways touchdown.
 
-    python benchmarks/mars_endings.py RUN_DIR [--seed-index 0] [--episodes 200]
+    python benchmarks/mars_endings.py RUN_DIR [--seed-index 0 | --all-seeds] [--episodes 200]
+
+`--all-seeds` plays every seed of the run with one compiled program and adds the totals over
+the seeds.
 
 RUN_DIR is a run folder with a checkpoint (`python -m jaxrl.train ... --out RUN_DIR`, or one
 of `benchmarks/landers.py --out`'s folders).
@@ -34,7 +37,7 @@ sys.path.insert(0, HERE)
 sys.path.insert(0, os.path.dirname(HERE))
 
 from common import run_script, write_json  # noqa: E402
-from mars_rest import load, run_parser  # noqa: E402
+from mars_rest import load_seeds, run_parser  # noqa: E402
 
 CRASH_PLACES = ("tipped_on_pad", "hard_landing_on_pad", "on_terrain", "out_of_frame")
 
@@ -43,6 +46,8 @@ def parse(argv):
     p = run_parser(__doc__, episodes=200, key=11)
     p.add_argument("--tip", type=float, default=0.8,
                    help="tilt (radians) past which a crash on the pad counts as tipped over")
+    p.add_argument("--all-seeds", action="store_true",
+                   help="every seed of the run (--seed-index is then ignored), and the totals")
     args = p.parse_args(argv)
     if args.episodes < 1 or args.tip <= 0:
         p.error("--episodes and --tip must be positive")
@@ -50,7 +55,12 @@ def parse(argv):
 
 
 def play(s, params, n: int, key):
-    """n greedy episodes to their ends: (EpisodeResult, the observation before each episode's
+    """`player(s, n)(params, key)`."""
+    return player(s, n)(params, key)
+
+
+def player(s, n: int):
+    """A jitted (params, key) -> n greedy episodes to their ends: (EpisodeResult, the observation before each episode's
     final step, the observation after it, whether that step left the frame: the env's own
     `out_of_bounds`, the observation at the first step with a leg contact: the reset
     observation, legs up, where there was none)."""
@@ -63,7 +73,7 @@ def play(s, params, n: int, key):
     steps = int(ep.max_steps_in_episode)
 
     @jax.jit
-    def run(key):
+    def run(params, key):
         k_reset, k_run = jax.random.split(key)
         obs, st = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(k_reset, n), ep)
 
@@ -97,7 +107,7 @@ def play(s, params, n: int, key):
         # An episode still going after the limit is the one not terminated.
         return EpisodeResult(ret, length, ~alive, last_r), last_obs, final, out, touch
 
-    return run(key)
+    return run
 
 
 def legs_down(obs):
@@ -141,48 +151,80 @@ def touchdown(touch_obs, params) -> dict:
     return {k: round(float(np.median(v)), 3) for k, v in cols.items()} | {"episodes": len(o)}
 
 
-def main(argv=None):
-    args = parse(sys.argv[1:] if argv is None else argv)
-    import jax
+def describe(s, result, last_obs, final, out, touch, tip: float) -> dict:
+    """One seed's endings, crash places, rests off the flag and touchdowns (see `main`)."""
     import numpy as np
 
     from envs.lander.mars import LANDING_ZONE
     from jaxrl.evaluate import endings
 
-    s, params, _ = load(args.run_dir, args.seed_index, prog="mars_endings.py")
-    n = args.episodes
-    result, last_obs, final, out, touch = play(s, params, n, jax.random.key(args.key))
     last_obs, final, out = np.asarray(last_obs), np.asarray(final), np.asarray(out)
     touch = np.asarray(touch)
     touched = legs_down(touch)
     ends = {k: np.asarray(v) for k, v in endings(s.env.id, result, s.env_params).items()}
     crashed, asleep = ends["crashed"], ends["asleep_off_flag"]
-    places = crash_places(last_obs[crashed], out[crashed], s.env_params, args.tip)
+    places = crash_places(last_obs[crashed], out[crashed], s.env_params, tip)
     # Where it came to rest: the observation after the final step.
     miss = np.sqrt(final[asleep, 0] ** 2 + final[asleep, 1] ** 2) / LANDING_ZONE
-    out = {"run_dir": args.run_dir, "seed_index": args.seed_index, "episodes": n,
-           "endings": {k: int(v.sum()) for k, v in ends.items()},
-           "crashes": {k: int(v.sum()) for k, v in places.items()},
-           "crash_tilt_median": float(np.median(np.abs(last_obs[crashed, 4])))
-           if crashed.any() else None,
-           "asleep_distance_in_zones": sorted(round(float(m), 3) for m in miss),
-           "touchdown": {k: touchdown(touch[v & touched], s.env_params)
-                         for k, v in ends.items()}}
-    print(f"{s.algo.name} {s.env.id}, seed {args.seed_index}, {n} greedy episodes: "
+    return {"endings": {k: int(v.sum()) for k, v in ends.items()},
+            "crashes": {k: int(v.sum()) for k, v in places.items()},
+            "crash_tilt_median": float(np.median(np.abs(last_obs[crashed, 4])))
+            if crashed.any() else None,
+            "asleep_distance_in_zones": sorted(round(float(m), 3) for m in miss),
+            "touchdown": {k: touchdown(touch[v & touched], s.env_params)
+                          for k, v in ends.items()}}
+
+
+def report(name: str, n: int, out: dict):
+    """Print one seed's (or the totals') endings."""
+    print(f"{name}, {n} greedy episodes: "
           + ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in out["endings"].items()))
-    if crashed.any():
+    if out["endings"].get("crashed"):
         print("  crashes: " + ", ".join(f"{k.replace('_', ' ')} {v}"
                                         for k, v in out["crashes"].items())
-              + f"; median tilt at the last step {out['crash_tilt_median']:.2f} rad")
-    if asleep.any():
+              + (f"; median tilt at the last step {out['crash_tilt_median']:.2f} rad"
+                 if out.get("crash_tilt_median") is not None else ""))
+    if out["asleep_distance_in_zones"]:
         print(f"  asleep off the flag, distance to it in landing zones (1 = the zone's edge): "
               f"{out['asleep_distance_in_zones']}")
-    for k, t in out["touchdown"].items():
+    for k, t in out.get("touchdown", {}).items():
         if t:
             print(f"  touchdown of the {t['episodes']} {k.replace('_', ' ')}: "
                   f"{t['x_in_zones']:.2f} zones from the flag, sideways {t['side_speed']:.2f} "
                   f"m/s, down {t['down_speed']:.2f} m/s, tilt {t['tilt']:.2f} rad, spin "
                   f"{t['spin']:.2f} rad/s (medians)")
+
+
+def totals(per_seed: list) -> dict:
+    """The endings and crash places summed over seeds, and every seed's rests off the flag."""
+    return {"endings": {k: sum(o["endings"][k] for o in per_seed) for k in per_seed[0]["endings"]},
+            "crashes": {k: sum(o["crashes"][k] for o in per_seed) for k in CRASH_PLACES},
+            "asleep_distance_in_zones": sorted(d for o in per_seed
+                                               for d in o["asleep_distance_in_zones"])}
+
+
+def main(argv=None):
+    args = parse(sys.argv[1:] if argv is None else argv)
+    import jax
+
+    s, params, _ = load_seeds(args.run_dir, "mars_endings.py",
+                              0 if args.all_seeds else args.seed_index)
+    num = jax.tree.leaves(params)[0].shape[0]
+    seeds = range(num) if args.all_seeds else [args.seed_index]
+    n, run = args.episodes, player(s, args.episodes)
+    per_seed = []
+    for i in seeds:
+        one = jax.tree.map(lambda x, i=i: x[i], params)
+        o = {"run_dir": args.run_dir, "seed_index": i, "episodes": n}
+        o |= describe(s, *run(one, jax.random.key(args.key)), args.tip)
+        report(f"{s.algo.name} {s.env.id}, seed {i}", n, o)
+        per_seed.append(o)
+    if args.all_seeds:
+        out = {"run_dir": args.run_dir, "episodes": n, "seeds": per_seed,
+               "total": totals(per_seed)}
+        report(f"all {num} seeds", n * num, out["total"])
+    else:
+        out = per_seed[0]
     if args.json:
         write_json(args.json, out)
     return out

@@ -58,6 +58,16 @@ def load(run_dir: str, seed_index: int, prog: str = "mars_rest.py"):
     one-line error, named after `prog`, for a folder that is not a Mars run with one."""
     import jax
 
+    s, params, gamma = load_seeds(run_dir, prog, seed_index)
+    return s, jax.tree.map(lambda x: x[seed_index], params), gamma
+
+
+def load_seeds(run_dir: str, prog: str = "mars_rest.py", seed_index: int = 0):
+    """(setup, every seed's policy params stacked on a leading axis, the run's gamma) of a run
+    folder's last checkpoint; a one-line error, named after `prog`, for a folder that is not a
+    Mars run with one or that has no seed `seed_index`."""
+    import jax
+
     def check(run):
         if not run.env.startswith("MarsLander"):
             return f"{run_dir} trained {run.env}, not a Mars lander"
@@ -67,7 +77,7 @@ def load(run_dir: str, seed_index: int, prog: str = "mars_rest.py"):
 
     loaded = load_run(run_dir, prog, check)
     s = loaded.setup
-    params = jax.tree.map(lambda x: x[seed_index], jax.vmap(s.algo.policy_params)(loaded.states))
+    params = jax.vmap(s.algo.policy_params)(loaded.states)
     return s, params, float(getattr(loaded.cfg, "gamma", 0.99))
 
 

@@ -75,7 +75,11 @@ def test_dqn_beats_a_random_policy_on_each_lander(env_id, tmp_path):
         assert shares["20-39"] is None  # a 20-step look has no step 20 or later
         # benchmarks/mars_endings.py too: every episode has one ending, every crash one place,
         # and a lander asleep off the flag rests outside the landing zone.
-        ends = mars_endings.main([str(tmp_path / f"{env_id}_dqn"), "--episodes", "8"])
+        both = mars_endings.main([str(tmp_path / f"{env_id}_dqn"), "--episodes", "8",
+                                  "--all-seeds"])
+        (ends,) = both["seeds"]  # the run's one seed, its totals the same numbers
+        assert ends["seed_index"] == 0 and both["total"]["endings"] == ends["endings"]
+        assert both["total"]["crashes"] == ends["crashes"]
         assert sum(ends["endings"].values()) == 8
         assert sum(ends["crashes"].values()) == ends["endings"]["crashed"]
         assert len(ends["asleep_distance_in_zones"]) == ends["endings"]["asleep_off_flag"]
@@ -83,6 +87,22 @@ def test_dqn_beats_a_random_policy_on_each_lander(env_id, tmp_path):
         # A touchdown per ending at most as many as its episodes; none for an unseen ending.
         for name, t in ends["touchdown"].items():
             assert t is None or 1 <= t["episodes"] <= ends["endings"][name]
+
+
+def test_the_endings_of_several_seeds_add_up():
+    seed = [{"endings": {"landed": 40, "crashed": 6, "asleep_off_flag": 4},
+             "crashes": {"tipped_on_pad": 5, "hard_landing_on_pad": 0, "on_terrain": 1,
+                         "out_of_frame": 0},
+             "asleep_distance_in_zones": [1.2, 3.0, 1.05, 2.0]},
+            {"endings": {"landed": 47, "crashed": 2, "asleep_off_flag": 1},
+             "crashes": {"tipped_on_pad": 0, "hard_landing_on_pad": 1, "on_terrain": 0,
+                         "out_of_frame": 1},
+             "asleep_distance_in_zones": [1.1]}]
+    t = mars_endings.totals(seed)
+    assert t["endings"] == {"landed": 87, "crashed": 8, "asleep_off_flag": 5}
+    assert t["crashes"] == {"tipped_on_pad": 5, "hard_landing_on_pad": 1, "on_terrain": 1,
+                            "out_of_frame": 1}
+    assert t["asleep_distance_in_zones"] == [1.05, 1.1, 1.2, 2.0, 3.0]
 
 
 def test_a_crash_is_placed_by_the_landers_last_state():
