@@ -20,8 +20,8 @@ tilted (radians). A policy that lands by sliding in shows a fast sideways touchd
 
     python benchmarks/mars_endings.py RUN_DIR [--seed-index 0 | --all-seeds] [--episodes 200]
 
-`--all-seeds` plays every seed of the run with one compiled program and adds the totals over
-the seeds.
+`--all-seeds` plays every seed of the run at once (one program, the seeds vmapped) and adds
+the totals over the seeds.
 
 RUN_DIR is a run folder with a checkpoint (`python -m jaxrl.train ... --out RUN_DIR`, or one
 of `benchmarks/landers.py --out`'s folders).
@@ -59,11 +59,13 @@ def play(s, params, n: int, key):
     return player(s, n)(params, key)
 
 
-def player(s, n: int):
-    """A jitted (params, key) -> n greedy episodes to their ends: (EpisodeResult, the observation before each episode's
-    final step, the observation after it, whether that step left the frame: the env's own
-    `out_of_bounds`, the observation at the first step with a leg contact: the reset
-    observation, legs up, where there was none)."""
+def player(s, n: int, seeds: bool = False):
+    """A jitted (params, key) -> n greedy episodes to their ends: (EpisodeResult, the
+    observation before each episode's final step, the observation after it, whether that step
+    left the frame: the env's own `out_of_bounds`, the observation at the first step with a leg
+    contact: the reset observation, legs up, where there was none). With `seeds`, params carry
+    a leading axis of seeds and every output one too: all seeds play in one program, the same
+    episodes (the same key) each."""
     import jax
     import jax.numpy as jnp
 
@@ -72,7 +74,6 @@ def player(s, n: int):
     env, ep = s.env, s.env_params
     steps = int(ep.max_steps_in_episode)
 
-    @jax.jit
     def run(params, key):
         k_reset, k_run = jax.random.split(key)
         obs, st = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(k_reset, n), ep)
@@ -107,7 +108,7 @@ def player(s, n: int):
         # An episode still going after the limit is the one not terminated.
         return EpisodeResult(ret, length, ~alive, last_r), last_obs, final, out, touch
 
-    return run
+    return jax.jit(jax.vmap(run, in_axes=(0, None)) if seeds else run)
 
 
 def legs_down(obs):
@@ -211,12 +212,16 @@ def main(argv=None):
                               0 if args.all_seeds else args.seed_index)
     num = jax.tree.leaves(params)[0].shape[0]
     seeds = range(num) if args.all_seeds else [args.seed_index]
-    n, run = args.episodes, player(s, args.episodes)
+    n = args.episodes
+    if args.all_seeds:  # one program for every seed
+        played = player(s, n, seeds=True)(params, jax.random.key(args.key))
+    else:
+        one = jax.tree.map(lambda x: x[args.seed_index], params)
+        played = jax.tree.map(lambda x: x[None], player(s, n)(one, jax.random.key(args.key)))
     per_seed = []
-    for i in seeds:
-        one = jax.tree.map(lambda x, i=i: x[i], params)
+    for j, i in enumerate(seeds):
         o = {"run_dir": args.run_dir, "seed_index": i, "episodes": n}
-        o |= describe(s, *run(one, jax.random.key(args.key)), args.tip)
+        o |= describe(s, *jax.tree.map(lambda x, j=j: x[j], played), args.tip)
         report(f"{s.algo.name} {s.env.id}, seed {i}", n, o)
         per_seed.append(o)
     if args.all_seeds:

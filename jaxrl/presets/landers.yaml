@@ -74,6 +74,9 @@ LunarLanderContinuous-v3:
     alpha_lr: 0.00073
     tau: 0.01
 MarsLander-v0:
+  # Alone on an H200 under a 430-s limit (8 seeds, final policy): 36.5 of 50 landings [33, 40]
+  # at 400k steps a seed in 404 s; 128 envs at the same replay ratio took 3M steps and landed
+  # no more (34.5).
   dqn:
     total_steps: 1000000
     num_envs: 16
