@@ -204,12 +204,22 @@ def totals(per_seed: list) -> dict:
                                                for d in o["asleep_distance_in_zones"])}
 
 
+def run_label(i: int, num: int, per_member: int) -> tuple[str, dict]:
+    """How run i of `num` is named, and its member and seed where the run folder holds a sweep
+    or a population (`num` > `per_member` seeds a member; member-major, as jaxrl.loop orders
+    them)."""
+    if num <= per_member:
+        return f"seed {i}", {}
+    m, s = divmod(i, per_member)
+    return f"member {m} seed {s}", {"member": m, "seed": s}
+
+
 def main(argv=None):
     args = parse(sys.argv[1:] if argv is None else argv)
     import jax
 
-    s, params, _ = load_seeds(args.run_dir, "mars_endings.py",
-                              0 if args.all_seeds else args.seed_index)
+    s, params, _, per_member = load_seeds(args.run_dir, "mars_endings.py",
+                                          0 if args.all_seeds else args.seed_index)
     num = jax.tree.leaves(params)[0].shape[0]
     seeds = range(num) if args.all_seeds else [args.seed_index]
     n = args.episodes
@@ -221,13 +231,16 @@ def main(argv=None):
     per_seed = []
     for j, i in enumerate(seeds):
         o = {"run_dir": args.run_dir, "seed_index": i, "episodes": n}
+        name, where = run_label(i, num, per_member)
+        o |= where
         o |= describe(s, *jax.tree.map(lambda x, j=j: x[j], played), args.tip)
-        report(f"{s.algo.name} {s.env.id}, seed {i}", n, o)
+        report(f"{s.algo.name} {s.env.id}, {name}", n, o)
         per_seed.append(o)
     if args.all_seeds:
         out = {"run_dir": args.run_dir, "episodes": n, "seeds": per_seed,
                "total": totals(per_seed)}
-        report(f"all {num} seeds", n * num, out["total"])
+        report(f"all {num} runs" if num > per_member else f"all {num} seeds", n * num,
+               out["total"])
     else:
         out = per_seed[0]
     if args.json:

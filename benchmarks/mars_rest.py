@@ -58,14 +58,15 @@ def load(run_dir: str, seed_index: int, prog: str = "mars_rest.py"):
     one-line error, named after `prog`, for a folder that is not a Mars run with one."""
     import jax
 
-    s, params, gamma = load_seeds(run_dir, prog, seed_index)
+    s, params, gamma, _ = load_seeds(run_dir, prog, seed_index)
     return s, jax.tree.map(lambda x: x[seed_index], params), gamma
 
 
 def load_seeds(run_dir: str, prog: str = "mars_rest.py", seed_index: int = 0):
-    """(setup, every seed's policy params stacked on a leading axis, the run's gamma) of a run
-    folder's last checkpoint; a one-line error, named after `prog`, for a folder that is not a
-    Mars run with one or that has no seed `seed_index`."""
+    """(setup, the policy params of every run stacked on a leading axis, the run's gamma, its
+    seeds per member) of a run folder's last checkpoint: a sweep's or a population's run r is
+    member r // seeds, seed r % seeds. A one-line error, named after `prog`, for a folder that
+    is not a Mars run with one or that has no seed `seed_index`."""
     import jax
 
     def check(run):
@@ -78,7 +79,7 @@ def load_seeds(run_dir: str, prog: str = "mars_rest.py", seed_index: int = 0):
     loaded = load_run(run_dir, prog, check)
     s = loaded.setup
     params = jax.vmap(s.algo.policy_params)(loaded.states)
-    return s, params, float(getattr(loaded.cfg, "gamma", 0.99))
+    return s, params, float(getattr(loaded.cfg, "gamma", 0.99)), loaded.run.num_seeds
 
 
 def q_function(s):

@@ -105,6 +105,13 @@ def test_the_endings_of_several_seeds_add_up():
     assert t["asleep_distance_in_zones"] == [1.05, 1.1, 1.2, 2.0, 3.0]
 
 
+def test_a_sweeps_runs_are_named_by_member_and_seed():
+    # jaxrl.loop's order: run r is member r // seeds, seed r % seeds.
+    assert mars_endings.run_label(3, 8, 8) == ("seed 3", {})
+    assert mars_endings.run_label(0, 4, 2) == ("member 0 seed 0", {"member": 0, "seed": 0})
+    assert mars_endings.run_label(5, 6, 2) == ("member 2 seed 1", {"member": 2, "seed": 1})
+
+
 def test_a_crash_is_placed_by_the_landers_last_state():
     import numpy as np
 
