@@ -75,8 +75,11 @@ def sampled_eval(run, s, states):
             None if ok is None else [float(x) for x in np.asarray(ok).mean(1)])
 
 
-# Agents whose policy is a distribution: they are also evaluated with sampled actions.
-STOCHASTIC = ("reinforce", "a2c", "a3c", "ppo", "sac")
+# Agents whose policy as trained is a distribution: they are also evaluated with sampled actions.
+# DQN's is epsilon-greedy at its final epsilon (`eps_end`): its greedy policy can hold a state
+# among near-tied Q-values for ever (a Mars lander resting on the flag that never falls asleep:
+# 19% of greedy episodes at the time limit, none sampled, 2 seeds on a CPU), so both are shown.
+STOCHASTIC = ("reinforce", "a2c", "a3c", "ppo", "sac", "dqn")
 
 
 def write_json(path: str | None, results: dict) -> None:

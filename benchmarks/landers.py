@@ -10,12 +10,13 @@ return); successes out of the evaluation episodes (50) per seed (LunarLander: re
 Mars: landed, the spec's rule); the evaluation episodes still flying at the episode limit ("at
 limit": a lander that hovers rather than lands) and those that crashed (hull contact or out of
 frame; the rest came to rest off the flag: the JSON's `endings_per_seed` has all four); the
-greedy return (each seed's mean, median over seeds); for the policy-gradient agents (REINFORCE,
-A2C, A3C, PPO), the return of as many more episodes per seed with the policy's sampled actions,
-the policy as trained ("sampled": a policy that mixes noop and the main engine to hold a thrust
-has no greedy action for it); wall-clock with and without compile. Each
-run's folder (config.json, metrics.csv, learning_curve.png, with --gif a landing.gif of the best
-seed) is written under --out; `python -m jaxrl.evaluate FOLDER` evaluates it again. A `--sweep`
+greedy return (each seed's mean, median over seeds); for the agents whose policy as trained is
+a distribution (REINFORCE, A2C, A3C, PPO, SAC, and DQN at its final epsilon), the return and
+landings of as many more episodes per seed with the policy's sampled actions ("sampled": a
+policy that mixes noop and the main engine to hold a thrust has no greedy action for it, and a
+greedy DQN can rest on the flag for ever among near-tied Q-values); wall-clock with and
+without compile. Each run's folder (config.json, metrics.csv, learning_curve.png, with --gif a
+landing.gif of the best seed) is written under --out; `python -m jaxrl.evaluate FOLDER` evaluates it again. A `--sweep`
 in --extra vmaps the grid into the same batch and gives one row per member; `--keep-best` in
 --extra adds a line per row: each seed's best training chunk's policy (`jaxrl.best`: training
 success rate, then return) on the same test episodes.
@@ -266,6 +267,9 @@ def main(argv=None):
                   f"{r['eval_return_median']:>8.1f}{_f(r['sampled_return_median'], '.1f'):>8}"
                   f"{r['train_s_with_compile']:>9.1f}"
                   f"{r['train_s_without_compile']:>11.1f}", flush=True)
+            if r["sampled_successes_per_seed"] is not None:
+                print(f"  sampled actions: successes {r['sampled_successes_per_seed']}, return "
+                      f"median {r['sampled_return_median']:.1f}", flush=True)
             b = r["best_policy"]
             if b:
                 print(f"  best policy (env steps per seed {b['env_steps_per_seed']}): successes "

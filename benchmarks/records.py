@@ -15,8 +15,9 @@ any of `OPTIONAL`:
     compile_seconds           the training program's compile
     eval_episodes             evaluation episodes per seed
     return_per_seed           greedy evaluation return, each seed's mean (a list)
-    sampled_return_per_seed   the same with the policy's sampled actions (null for agents whose
-                              greedy policy is their policy: DQN, DDPG)
+    sampled_return_per_seed   the same with the policy's sampled actions (DQN: epsilon-greedy at
+                              its final epsilon; null for agents whose greedy policy is their
+                              policy: DDPG, TD3)
     success_per_seed          fraction of evaluation episodes that succeed by the env's own rule
                               (`Env.success_rule`), or null for envs without one
 

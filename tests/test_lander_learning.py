@@ -42,6 +42,10 @@ def test_dqn_beats_a_random_policy_on_each_lander(env_id, tmp_path):
     print(env_id, row)
     assert row["env"] == env_id and row["seeds"] == 1 and row["env_steps_per_seed"] >= 30_000
     assert len(row["successes_per_seed"]) == 1 and row["train_s_with_compile"] > 0
+    # DQN is also evaluated as trained (epsilon-greedy at its final epsilon): a second set of
+    # episodes, its landings counted like the greedy ones.
+    (sampled,) = row["sampled_successes_per_seed"]
+    assert 0 <= sampled <= 16 and row["sampled_return_median"] == row["sampled_return_per_seed"][0]
     assert (tmp_path / f"{env_id}_dqn" / "metrics.csv").exists()
     # The script's run folder is a run folder: its config re-creates the run (for --config,
     # --resume and `python -m jaxrl.evaluate`).
