@@ -146,7 +146,7 @@ def render(all_records: list[tuple[str, dict]]) -> str:
         "with its exact command (numbered under each table). Seeds are independent and trained "
         "vmapped in one program. Returns: the median over seeds of each seed's mean evaluation "
         "return, [min, max] over seeds; greedy actions, and for stochastic policies their "
-        "sampled actions too. Success: the fraction of evaluation episodes that meet the env's "
+        "sampled actions too (DQN's: epsilon-greedy at its final epsilon). Success: the fraction of evaluation episodes that meet the env's "
         "own rule (CartPole: the step limit; LunarLander: return >= 200; the Mars lander: "
         "landed), median [min, max] over seeds. Wall-clock: training with its compile, the "
         "evaluation excluded. ‡: carried over from the project's earlier results journal, whose "
