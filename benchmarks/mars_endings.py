@@ -54,11 +54,6 @@ def parse(argv):
     return args
 
 
-def play(s, params, n: int, key):
-    """`player(s, n)(params, key)`."""
-    return player(s, n)(params, key)
-
-
 def player(s, n: int, seeds: bool = False):
     """A jitted (params, key) -> n greedy episodes to their ends: (EpisodeResult, the
     observation before each episode's final step, the observation after it, whether that step
