@@ -16,10 +16,10 @@ landings of as many more episodes per seed with the policy's sampled actions ("s
 policy that mixes noop and the main engine to hold a thrust has no greedy action for it, and a
 greedy DQN can rest on the flag for ever among near-tied Q-values); wall-clock with and
 without compile. Each run's folder (config.json, metrics.csv, learning_curve.png, with --gif a
-landing.gif of the best seed) is written under --out; `python -m jaxrl.evaluate FOLDER` evaluates it again. A `--sweep`
-in --extra vmaps the grid into the same batch and gives one row per member; `--keep-best` in
---extra adds a line per row: each seed's best training chunk's policy (`jaxrl.best`: training
-success rate, then return) on the same test episodes.
+landing.gif of the best seed) is written under --out; `python -m jaxrl.evaluate FOLDER`
+evaluates it again. A `--sweep` in --extra vmaps the grid into the same batch and gives one
+row per member; `--keep-best` in --extra adds a line per row: each seed's best training
+chunk's policy (`jaxrl.best`: training success rate, then return) on the same test episodes.
 
     python benchmarks/landers.py --seeds 8 --out $OUT/landers --json $OUT/landers.json
     python benchmarks/landers.py --quick        # a CPU smoke run

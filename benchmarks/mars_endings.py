@@ -54,12 +54,12 @@ def parse(argv):
     return args
 
 
-def player(s, n: int, seeds: bool = False):
-    """A jitted (params, key) -> n greedy episodes to their ends: (EpisodeResult, the
-    observation before each episode's final step, the observation after it, whether that step
-    left the frame: the env's own `out_of_bounds`, the observation at the first step with a leg
-    contact: the reset observation, legs up, where there was none). With `seeds`, params carry
-    a leading axis of seeds and every output one too: all seeds play in one program, the same
+def player(s, n: int):
+    """A jitted (params of k seeds, key) -> each seed's n greedy episodes to their ends, every
+    output with a leading axis of seeds: (EpisodeResult, the observation before each episode's
+    final step, the observation after it, whether that step left the frame: the env's own
+    `out_of_bounds`, the observation at the first step with a leg contact: the reset
+    observation, legs up, where there was none). The seeds play in one program, the same
     episodes (the same key) each."""
     import jax
     import jax.numpy as jnp
@@ -103,7 +103,7 @@ def player(s, n: int, seeds: bool = False):
         # An episode still going after the limit is the one not terminated.
         return EpisodeResult(ret, length, ~alive, last_r), last_obs, final, out, touch
 
-    return jax.jit(jax.vmap(run, in_axes=(0, None)) if seeds else run)
+    return jax.jit(jax.vmap(run, in_axes=(0, None)))
 
 
 def legs_down(obs):
@@ -218,11 +218,9 @@ def main(argv=None):
     num = jax.tree.leaves(params)[0].shape[0]
     seeds = range(num) if args.all_seeds else [args.seed_index]
     n = args.episodes
-    if args.all_seeds:  # one program for every seed
-        played = player(s, n, seeds=True)(params, jax.random.key(args.key))
-    else:
-        one = jax.tree.map(lambda x: x[args.seed_index], params)
-        played = jax.tree.map(lambda x: x[None], player(s, n)(one, jax.random.key(args.key)))
+    if not args.all_seeds:
+        params = jax.tree.map(lambda x: x[args.seed_index:args.seed_index + 1], params)
+    played = player(s, n)(params, jax.random.key(args.key))
     per_seed = []
     for j, i in enumerate(seeds):
         o = {"run_dir": args.run_dir, "seed_index": i, "episodes": n}
