@@ -45,11 +45,12 @@ brax-ant:
   # steps per step of all envs, wide LayerNorm critics over 101 atoms (C51), 3-step targets,
   # per-env noise std in [0.001, 0.4]. Measured (4 seeds, greedy median [min, max], wall-clock
   # with compile): SAC alone on an H100, 7,024 [5,681, 7,780] at 18.0M steps a seed in 466 s
-  # (1.78e5 steps/s); DDPG alone on an H200, 5,129 [4,150, 6,093] at 31.9M in 468 s (3.17e5
+  # (1.78e5 steps/s); DDPG alone on an H200, 6,219 [3,972, 7,106] at 17.4M in 297 s (3.16e5
   # steps/s); TD3 alone on an H200, 7,162 [2,675, 7,738] at 26.0M in 469 s (2.61e5 steps/s).
-  # Each was still rising at its limit (docs/results.md).
+  # SAC and TD3 were still rising at their limits (docs/results.md); DDPG falls later (5,129
+  # [4,150, 6,093] at 31.9M in 468 s), so its preset stops where its best record did.
   ddpg:
-    total_steps: 50000000
+    total_steps: 17408000
     num_envs: 1024
     buffer_size: 2097152
     batch_size: 8192
