@@ -91,8 +91,12 @@ def seed_keys(key, num_seeds: int):
     return jax.random.split(key, num_seeds)
 
 
-@functools.partial(jax.jit, static_argnums=(0, 2, 5, 6, 7))
+@functools.partial(jax.jit, static_argnums=(0, 2, 5, 7))
 def _run_episodes(env, env_params, act, policy_params, key, num_episodes, greedy, max_steps):
+    # `greedy` is an argument of the program, not a constant of it: greedy and sampled episodes
+    # of one policy are one compiled program (a lander's takes tens of seconds to compile), and
+    # `act` keeps its contract of a Python bool (both actions are made, the flag picks one; the
+    # network's forward pass is shared, and the greedy action is exactly the one it was).
     env = ClipAction(env)
     k_run = jax.random.split(key)[1]
     obs, state = jax.vmap(env.reset, in_axes=(0, None))(reset_keys(key, num_episodes), env_params)
@@ -102,9 +106,10 @@ def _run_episodes(env, env_params, act, policy_params, key, num_episodes, greedy
     def body(carry):
         t, obs, state, alive, ret, length, term_flag, last = carry
         k_act, k_env = jax.random.split(keys[t])
-        action = jax.vmap(act, in_axes=(None, 0, 0, None))(
-            policy_params, obs, jax.random.split(k_act, num_episodes), greedy
-        )
+        act_keys = jax.random.split(k_act, num_episodes)
+        both = [jax.vmap(act, in_axes=(None, 0, 0, None))(policy_params, obs, act_keys, mode)
+                for mode in (True, False)]
+        action = jax.tree.map(lambda g, s: jnp.where(greedy, g, s), *both)
         # Without the auto-reset: each env plays one episode and is ignored after its end.
         obs, state, reward, term, trunc, _ = jax.vmap(env.step_no_reset, in_axes=(0, 0, 0, None))(
             jax.random.split(k_env, num_episodes), state, action, env_params

@@ -53,6 +53,34 @@ def test_episodes_stop_early_and_equal_a_full_length_run():
     assert not np.any(np.asarray(short.terminated))
 
 
+def test_greedy_and_sampled_episodes_are_one_program_and_greedy_acts_greedily():
+    """`greedy` is an argument of the episode program: one trace (and compile) serves both
+    modes, the greedy episodes are those of a policy that always takes its greedy action, and
+    the sampled ones those of a policy that always samples."""
+    env, params = envs.make("CartPole-v1")
+    space = env.action_space(params)
+    traces = []
+
+    def act(p, obs, key, greedy):
+        traces.append(greedy)
+        return (obs[2] + obs[3] > 0).astype(jax.numpy.int32) if greedy else space.sample(key)
+
+    def only(mode):
+        return lambda p, obs, key, greedy: act(p, obs, key, mode)
+
+    key = jax.random.key(3)
+    greedy = run_episodes(env, params, act, None, key, 8, greedy=True, max_steps=100)
+    assert sorted(traces) == [False, True]  # both actions are made in the one trace
+    sampled = run_episodes(env, params, act, None, key, 8, greedy=False, max_steps=100)
+    assert sorted(traces) == [False, True]  # the second mode did not trace (or compile) again
+    for result, mode in ((greedy, True), (sampled, False)):
+        alone = run_episodes(env, params, only(mode), None, key, 8, greedy=mode, max_steps=100)
+        np.testing.assert_array_equal(np.asarray(result.lengths), np.asarray(alone.lengths))
+        np.testing.assert_allclose(np.asarray(result.returns), np.asarray(alone.returns))
+    # Pushing toward where the pole falls keeps it up far longer than random actions do.
+    assert np.mean(np.asarray(greedy.lengths)) > 2 * np.mean(np.asarray(sampled.lengths))
+
+
 def test_lunar_lander_endings_by_hand_and_none_for_other_envs():
     from jaxrl.evaluate import EpisodeResult, ending_rates, format_endings
 
