@@ -560,7 +560,8 @@ def train(run: RunConfig, algo_cfg, quiet: bool = True, out_dir: str | None = No
         callbacks.append(best)
     progress = Progress(steps_per_seed, num_runs, quiet, desc=f"{run.algo} {run.env}")
     callbacks.append(progress)
-    callbacks.append(ChunkLengthNote(run.time_limit, updates_per_chunk, quiet,
+    # A warning, not progress: --quiet keeps it (only the other processes of a run stay silent).
+    callbacks.append(ChunkLengthNote(run.time_limit, updates_per_chunk, not main_process,
                                      resumed=start_chunk > 0))
     tb = TensorBoardLogger(os.path.join(out_dir, "tensorboard")) \
         if tensorboard and out_dir and main_process else None
