@@ -160,7 +160,8 @@ def build_parser(algo: str, env: str = DEFAULT_ENV) -> argparse.ArgumentParser:
                      "--keep-best-episodes N, of N greedy episodes of each chunk's policy), in "
                      "RUN_DIR/best_policy.msgpack, and evaluate it at the end as well "
                      "(summary.json's best_policy; python -m jaxrl.evaluate RUN_DIR --best)")
-    run.add_argument("--quiet", action="store_true", help="no progress bar, only the summary (warnings still go to stderr)")
+    run.add_argument("--quiet", action="store_true",
+                     help="no progress bar, only the summary (warnings still go to stderr)")
     run.add_argument("--no-compile-cache", action="store_true",
                      help="compile from scratch: do not use (or fill) the per-user cache of "
                           "compiled programs that makes a second run of a program start at once "
